@@ -1,0 +1,136 @@
+"""`codrift` command line: train, eval, data generate."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import typing
+from pathlib import Path
+
+from codrift.agents.codrift import CoDriftConfig
+from codrift.config import DEMO_CONFIG, TrainConfig
+
+
+def _agent_option_type(field: dataclasses.Field):
+    hint = typing.get_type_hints(CoDriftConfig)[field.name]
+    if hint is bool:
+        return lambda s: {"true": True, "1": True, "false": False, "0": False}[s.lower()]
+    if typing.get_origin(hint) is tuple:
+        return lambda s: tuple(int(x) for x in s.split(",") if x)
+    if typing.get_origin(hint) is typing.Literal:
+        return str
+    return hint
+
+
+def _add_agent_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("agent options (default: the task table, then CoDriftConfig)")
+    for field in dataclasses.fields(CoDriftConfig):
+        flag = "--" + field.name.replace("_", "-")
+        group.add_argument(flag, dest=f"agent.{field.name}", type=_agent_option_type(field), default=None,
+                           help=f"default {field.default}")
+
+
+def _train(args: argparse.Namespace) -> int:
+    from codrift.train import train
+
+    agent = {k.removeprefix("agent."): v for k, v in vars(args).items() if k.startswith("agent.") and v is not None}
+    base = DEMO_CONFIG if args.task is None else TrainConfig(task=args.task)
+    changes = {name: getattr(args, name) for name in ("seed", "steps", "eval_interval", "eval_episodes",
+                                                       "log_interval", "checkpoint_interval", "output_dir",
+                                                       "run_name", "dataset_dir", "dataset_episodes")
+               if getattr(args, name) is not None}
+    if args.no_progress:
+        changes["progress"] = False
+    config = base.replace(agent={**base.agent, **agent}, **changes)
+    if args.task is None:
+        print(f"No --task given: running the embedded demo ({config.task}, {config.steps} steps, "
+              f"{config.dataset_episodes} locally generated episodes).")
+    run_dir = train(config)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    for row in summary["evaluations"]:
+        print(f"step {row['step']:>8}: success {row['success']:.3f} over {int(row['episodes'])} episodes")
+    print(f"score {summary['score']}  ({summary['score_protocol']})")
+    print(f"wall time {summary['wall_time_s']:.0f} s, {summary['update_steps_per_s']:.1f} update steps/s")
+    print(f"run directory: {run_dir}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from codrift.data.ogbench_data import make_env
+    from codrift.evaluation import evaluate
+    from codrift.records import write_json_atomic
+    from codrift.train import load_run, make_policy
+
+    agent, step, resolved = load_run(args.run_dir, args.step)
+    task = resolved["train"]["task"]
+    result = evaluate(make_policy(agent, args.seed), make_env(task), args.episodes, seed=args.seed)
+    result.update(task=task, checkpoint_step=step)
+    out = Path(args.run_dir) / f"eval-step{step}-seed{args.seed}.json"
+    write_json_atomic(out, result)
+    print(json.dumps(result, indent=2))
+    print(f"written to {out}")
+    return 0
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from codrift.data.generate import generate_dataset
+    from codrift.data.ogbench_data import default_dataset_dir
+
+    out = args.out if args.out is not None else default_dataset_dir()
+    path = generate_dataset(args.dataset, out, num_episodes=args.episodes, seed=args.seed)
+    print(f"wrote {path} and {path.with_name(path.stem + '-val.npz')}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="codrift", description="Compositional drifting policies for offline RL.")
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    train = commands.add_parser("train", help="train offline on an OGBench single task (no task: the demo)")
+    train.add_argument("--task", help="e.g. cube-single-play-singletask-task2-v0; omitted: the embedded demo")
+    train.add_argument("--seed", type=int)
+    train.add_argument("--steps", type=int)
+    train.add_argument("--eval-interval", type=int)
+    train.add_argument("--eval-episodes", type=int)
+    train.add_argument("--log-interval", type=int)
+    train.add_argument("--checkpoint-interval", type=int)
+    train.add_argument("--output-dir", help="root of run directories (default: runs)")
+    train.add_argument("--run-name", help="run directory below --output-dir")
+    train.add_argument("--dataset-dir", help="where datasets are found or stored (default: ~/.ogbench/data)")
+    train.add_argument("--dataset-episodes", type=int,
+                       help="generate this many oracle episodes locally instead of using the official dataset")
+    train.add_argument("--no-progress", action="store_true")
+    _add_agent_options(train)
+    train.set_defaults(func=_train)
+
+    ev = commands.add_parser("eval", help="evaluate a run's checkpoint in the environment")
+    ev.add_argument("run_dir")
+    ev.add_argument("--step", type=int, help="checkpoint step (default: latest)")
+    ev.add_argument("--episodes", type=int, default=50)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.set_defaults(func=_eval)
+
+    data = commands.add_parser("data", help="datasets")
+    data_commands = data.add_subparsers(dest="data_command", required=True)
+    gen = data_commands.add_parser("generate", help="generate an OGBench manipulation dataset with the oracles")
+    gen.add_argument("dataset", help="e.g. cube-single-play-v0, puzzle-3x3-noisy-v0")
+    gen.add_argument("--episodes", type=int, default=1000, help="training episodes (official: 1000)")
+    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--out", help="output folder (default: ~/.ogbench/data)")
+    gen.set_defaults(func=_generate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError, FloatingPointError) as error:
+        print(f"codrift: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

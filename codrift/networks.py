@@ -1,0 +1,62 @@
+"""Networks shared by the agents: MLPs, a critic ensemble and the one-step generator policy."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+
+class MLP(nn.Module):
+    """GELU MLP; `layer_norm` after every hidden layer (FQL uses it in critics, not actors)."""
+
+    hidden_dims: Sequence[int]
+    output_dim: int
+    layer_norm: bool = False
+    final_init_scale: float = 1.0
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        for width in self.hidden_dims:
+            x = nn.Dense(width, kernel_init=nn.initializers.variance_scaling(1.0, "fan_avg", "uniform"))(x)
+            x = nn.gelu(x)
+            if self.layer_norm:
+                x = nn.LayerNorm()(x)
+        init = nn.initializers.variance_scaling(self.final_init_scale, "fan_avg", "uniform")
+        return nn.Dense(self.output_dim, kernel_init=init)(x)
+
+
+class CriticEnsemble(nn.Module):
+    """`num_critics` independent Q(s, a) heads evaluated in one vmapped call -> (num_critics, ...)."""
+
+    hidden_dims: Sequence[int]
+    num_critics: int = 2
+    layer_norm: bool = True
+
+    @nn.compact
+    def __call__(self, observations: jax.Array, actions: jax.Array) -> jax.Array:
+        ensemble = nn.vmap(
+            MLP,
+            variable_axes={"params": 0},
+            split_rngs={"params": True},
+            in_axes=None,
+            out_axes=0,
+            axis_size=self.num_critics,
+        )
+        q = ensemble(self.hidden_dims, 1, layer_norm=self.layer_norm)(jnp.concatenate([observations, actions], -1))
+        return q[..., 0]
+
+
+class GeneratorPolicy(nn.Module):
+    """One-step stochastic policy a = tanh(f(s, eps)), eps ~ N(0, I_d): one forward pass per action."""
+
+    hidden_dims: Sequence[int]
+    action_dim: int
+    layer_norm: bool = False
+
+    @nn.compact
+    def __call__(self, observations: jax.Array, noise: jax.Array) -> jax.Array:
+        features = jnp.concatenate([observations, noise], axis=-1)
+        return jnp.tanh(MLP(self.hidden_dims, self.action_dim, layer_norm=self.layer_norm)(features))

@@ -1,0 +1,188 @@
+"""The offline training loop: `train(config) -> run directory`.
+
+A run directory holds `config.json` (the resolved config), `train.jsonl/csv`, `eval.jsonl/csv`,
+`tensorboard/`, `checkpoints/` (Orbax) and `summary.json` with the protocol score. Gradient
+steps run in jit-compiled chunks (`lax.scan` over updates, batches sampled on the device), so the
+host only wakes up to log, evaluate and checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from codrift.agents.codrift import CoDriftAgent, CoDriftConfig
+from codrift.checkpoints import latest_step, restore_checkpoint, save_checkpoint
+from codrift.config import TrainConfig
+from codrift.data.dataset import Dataset
+from codrift.data.ogbench_data import ensure_dataset, load_task, parse_task
+from codrift.evaluation import evaluate, ogbench_score
+from codrift.records import MetricsLog, read_jsonl, write_json_atomic
+from codrift.tasks import resolve_agent_config
+
+MAX_CHUNK = 1000
+
+
+def run_dir_of(config: TrainConfig) -> Path:
+    name = config.run_name or f"{config.task}/codrift-seed{config.seed}"
+    return Path(config.output_dir).expanduser() / name
+
+
+def _chunk_length(config: TrainConfig) -> int:
+    length = math.gcd(config.steps, config.log_interval, config.eval_interval, config.checkpoint_interval)
+    while length > MAX_CHUNK:
+        length = next(d for d in range(MAX_CHUNK, 0, -1) if length % d == 0)
+    return length
+
+
+def make_update_chunk(batch_size: int, length: int):
+    """jit(agent, data, key) -> (agent, mean metrics) running `length` updates on uniform batches."""
+
+    @jax.jit
+    def chunk(agent, data: dict[str, jax.Array], key: jax.Array):
+        size = data["observations"].shape[0]
+
+        def body(agent, step_key):
+            idx = jax.random.randint(step_key, (batch_size,), 0, size)
+            return agent.update({k: v[idx] for k, v in data.items()})
+
+        agent, infos = jax.lax.scan(body, agent, jax.random.split(key, length))
+        return agent, jax.tree_util.tree_map(jnp.mean, infos)
+
+    return chunk
+
+
+@jax.jit
+def _validation_metrics(agent, batch, key):
+    critic_key, actor_key = jax.random.split(key)
+    _, critic_info = agent.critic_loss(agent.critic.params, batch, critic_key)
+    _, actor_info = agent.actor_loss(agent.actor.params, batch, actor_key)
+    return {**critic_info, **actor_info}
+
+
+def make_policy(agent, seed: int):
+    base = jax.random.PRNGKey(seed)
+
+    def policy(observation: np.ndarray, step_seed: int) -> np.ndarray:
+        key = jax.random.fold_in(base, step_seed)
+        return np.asarray(agent.sample_actions(jnp.asarray(observation, jnp.float32), key))
+
+    return policy
+
+
+def build_agent(config: TrainConfig, observation_dim: int, action_dim: int) -> CoDriftAgent:
+    agent_config = resolve_agent_config(CoDriftConfig, config.task, action_dim, config.agent)
+    return CoDriftAgent.create(config.seed, observation_dim, action_dim, agent_config)
+
+
+def resolved_config(config: TrainConfig, agent: CoDriftAgent, dataset_path: Path, data: Dataset) -> dict[str, Any]:
+    import flax
+    import ogbench
+
+    return {
+        "train": config.to_dict(),
+        "agent_name": "codrift",
+        "agent": dataclasses.asdict(agent.config),
+        "dataset_path": str(dataset_path),
+        "dataset_transitions": len(data),
+        "observation_dim": data.observation_dim,
+        "action_dim": data.action_dim,
+        "versions": {"jax": jax.__version__, "flax": flax.__version__, "ogbench": getattr(ogbench, "__version__", "?")},
+    }
+
+
+def train(config: TrainConfig) -> Path:
+    from tqdm.auto import tqdm
+
+    task = parse_task(config.task)
+    dataset_path = ensure_dataset(task.dataset, config.dataset_dir, config.dataset_episodes, config.dataset_seed)
+    env, train_data, val_data = load_task(task, dataset_path)
+    agent = build_agent(config, train_data.observation_dim, train_data.action_dim)
+    run_dir = run_dir_of(config)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(run_dir / "config.json", resolved_config(config, agent, dataset_path, train_data))
+
+    checkpoint_dir = run_dir / "checkpoints"
+    start = 0
+    if latest_step(checkpoint_dir) is not None:
+        agent, start = restore_checkpoint(checkpoint_dir, agent)
+    evals = [row for row in read_jsonl(run_dir / "eval.jsonl") if row["step"] <= start]
+
+    log = MetricsLog(run_dir)
+    data = {k: jnp.asarray(v) for k, v in train_data.arrays.items()}
+    length = _chunk_length(config)
+    chunk = make_update_chunk(agent.config.batch_size, length)
+    val_rng = np.random.default_rng(config.seed + 1)
+    key = jax.random.fold_in(jax.random.PRNGKey(config.seed), start)
+    wall_start, trained_time, step = time.time(), 0.0, start
+    with tqdm(total=config.steps, initial=start, desc=task.name, unit="step", disable=not config.progress) as bar:
+        while step < config.steps:
+            key, chunk_key = jax.random.split(key)
+            t0 = time.time()
+            agent, info = chunk(agent, data, chunk_key)
+            info = jax.device_get(info)
+            trained_time += time.time() - t0
+            step += length
+            bar.update(length)
+            if not all(np.isfinite(v) for v in info.values()):
+                raise FloatingPointError(
+                    f"training diverged by step {step}: non-finite metrics "
+                    f"{ {k: float(v) for k, v in info.items() if not np.isfinite(v)} }. The last good "
+                    f"checkpoint is in {checkpoint_dir}; lower alpha or the learning rate, or set normalize_value."
+                )
+            if step % config.log_interval == 0 or step == config.steps:
+                steps_per_s = (step - start) / max(trained_time, 1e-9)
+                log.write("train", step, {**info, "steps_per_s": steps_per_s})
+                val_batch = {k: jnp.asarray(v) for k, v in val_data.sample(agent.config.batch_size, val_rng).items()}
+                val_info = jax.device_get(_validation_metrics(agent, val_batch, jax.random.PRNGKey(step)))
+                log.write("val", step, val_info)
+                bar.set_postfix(steps_per_s=f"{steps_per_s:.1f}", refresh=False)
+            if config.eval_episodes and (step % config.eval_interval == 0 or step == config.steps):
+                result = evaluate(make_policy(agent, config.seed + step), env, config.eval_episodes, seed=config.seed)
+                log.write("eval", step, result)
+                evals.append({"step": step, **result})
+                bar.set_postfix(steps_per_s=f"{(step - start) / max(trained_time, 1e-9):.1f}",
+                                success=f"{result['success']:.2f}", refresh=True)
+            if step % config.checkpoint_interval == 0 or step == config.steps:
+                save_checkpoint(checkpoint_dir, step, agent)
+    log.close()
+
+    summary = {
+        "task": task.name,
+        "agent": "codrift",
+        "seed": config.seed,
+        "steps": config.steps,
+        "wall_time_s": time.time() - wall_start,
+        "update_steps_per_s": (config.steps - start) / max(trained_time, 1e-9) if step > start else None,
+        "evaluations": evals,
+        "final_success": evals[-1]["success"] if evals else None,
+        "score": ogbench_score([e["success"] for e in evals]) if evals else None,
+        "score_protocol": "100 x mean success of the last 3 evaluations (FQL's OGBench protocol)",
+        "run_dir": str(run_dir),
+    }
+    write_json_atomic(run_dir / "summary.json", summary)
+    return run_dir
+
+
+def load_run(run_dir: str | Path, step: int | None = None):
+    """(agent, step, resolved config) restored from a run directory's checkpoint."""
+    import json
+
+    run_dir = Path(run_dir)
+    config_path = run_dir / "config.json"
+    if not config_path.exists():
+        raise FileNotFoundError(f"{run_dir} is not a codrift run directory (no config.json)")
+    resolved = json.loads(config_path.read_text())
+    agent_values = {k: tuple(v) if isinstance(v, list) else v for k, v in resolved["agent"].items()}
+    template = CoDriftAgent.create(
+        resolved["train"]["seed"], resolved["observation_dim"], resolved["action_dim"], CoDriftConfig(**agent_values)
+    )
+    agent, step = restore_checkpoint(run_dir / "checkpoints", template, step)
+    return agent, step, resolved

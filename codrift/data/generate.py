@@ -31,18 +31,18 @@ MANIPULATION_PREFIXES = ("cube-", "scene", "puzzle-")
 def parse_manipulation_dataset(dataset_name: str) -> tuple[str, str]:
     """`cube-single-play-v0` -> (`cube-single-v0`, `play`); raises for anything we cannot generate."""
     parts = dataset_name.split("-")
+    if dataset_name.startswith("visual-") or not dataset_name.startswith(MANIPULATION_PREFIXES):
+        raise ValueError(
+            f"cannot generate dataset {dataset_name!r} locally: only state-based cube, scene and puzzle "
+            "datasets have scripted oracles; locomotion datasets need OGBench's trained experts "
+            "(download them with `ogbench.download_datasets` on a machine with network access)"
+        )
     if len(parts) < 3 or parts[-1] != "v0" or parts[-2] not in ("play", "noisy"):
         raise ValueError(
             f"cannot generate dataset {dataset_name!r}: expected '<env>-play-v0' or '<env>-noisy-v0', "
             "e.g. 'cube-single-play-v0'"
         )
     env_name = "-".join(parts[:-2] + ["v0"])
-    if env_name.startswith("visual-") or not env_name.startswith(MANIPULATION_PREFIXES):
-        raise ValueError(
-            f"cannot generate dataset {dataset_name!r} locally: only state-based cube, scene and puzzle "
-            "datasets have scripted oracles; locomotion datasets need OGBench's trained experts "
-            "(download them with `ogbench.download_datasets` on a machine with network access)"
-        )
     return env_name, parts[-2]
 
 

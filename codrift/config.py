@@ -46,16 +46,18 @@ class TrainConfig:
         return cls(**data)
 
 
-# `codrift train` with no task: a CPU-sized run on locally generated cube-single data that
-# finishes in about ten minutes on two cores (README gives its measured figures).
+# `codrift train` with no task: a CPU-sized run on locally generated scene-play data that
+# finishes in well under ten minutes on two cores (README gives its measured figures). Scene task1
+# (open drawer and window) was chosen because at this budget cube-single task2 stayed at 0 success
+# (3 evaluations up to 6k steps) while scene task1 reached 45% by step 4000.
 DEMO_CONFIG = TrainConfig(
-    task="cube-single-play-singletask-task2-v0",
+    task="scene-play-singletask-task1-v0",
     steps=6_000,
     eval_interval=2_000,
     eval_episodes=20,
     log_interval=500,
     checkpoint_interval=2_000,
-    run_name="demo/cube-single-play-singletask-task2-v0",
+    run_name="demo/scene-play-singletask-task1-v0",
     dataset_episodes=60,
     agent={
         "actor_hidden_dims": (256, 256),

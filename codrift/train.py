@@ -22,7 +22,7 @@ from codrift.agents.codrift import CoDriftAgent, CoDriftConfig
 from codrift.checkpoints import latest_step, restore_checkpoint, save_checkpoint
 from codrift.config import TrainConfig
 from codrift.data.dataset import Dataset
-from codrift.data.ogbench_data import ensure_dataset, load_task, parse_task
+from codrift.data.ogbench_data import ensure_dataset, load_task, make_env, parse_task
 from codrift.evaluation import evaluate, ogbench_score
 from codrift.records import MetricsLog, read_jsonl, write_json_atomic
 from codrift.tasks import resolve_agent_config
@@ -102,6 +102,8 @@ def train(config: TrainConfig) -> Path:
     from tqdm.auto import tqdm
 
     task = parse_task(config.task)
+    # Bad agent options fail here, before any dataset is generated or downloaded.
+    resolve_agent_config(CoDriftConfig, config.task, make_env(task).action_space.shape[-1], config.agent)
     dataset_path = ensure_dataset(task.dataset, config.dataset_dir, config.dataset_episodes, config.dataset_seed)
     env, train_data, val_data = load_task(task, dataset_path)
     agent = build_agent(config, train_data.observation_dim, train_data.action_dim)
@@ -122,6 +124,7 @@ def train(config: TrainConfig) -> Path:
     val_rng = np.random.default_rng(config.seed + 1)
     key = jax.random.fold_in(jax.random.PRNGKey(config.seed), start)
     wall_start, trained_time, step = time.time(), 0.0, start
+    postfix: dict[str, str] = {}
     with tqdm(total=config.steps, initial=start, desc=task.name, unit="step", disable=not config.progress) as bar:
         while step < config.steps:
             key, chunk_key = jax.random.split(key)
@@ -143,13 +146,14 @@ def train(config: TrainConfig) -> Path:
                 val_batch = {k: jnp.asarray(v) for k, v in val_data.sample(agent.config.batch_size, val_rng).items()}
                 val_info = jax.device_get(_validation_metrics(agent, val_batch, jax.random.PRNGKey(step)))
                 log.write("val", step, val_info)
-                bar.set_postfix(steps_per_s=f"{steps_per_s:.1f}", refresh=False)
+                postfix["steps_per_s"] = f"{steps_per_s:.1f}"
+                bar.set_postfix(postfix, refresh=False)
             if config.eval_episodes and (step % config.eval_interval == 0 or step == config.steps):
                 result = evaluate(make_policy(agent, config.seed + step), env, config.eval_episodes, seed=config.seed)
                 log.write("eval", step, result)
                 evals.append({"step": step, **result})
-                bar.set_postfix(steps_per_s=f"{(step - start) / max(trained_time, 1e-9):.1f}",
-                                success=f"{result['success']:.2f}", refresh=True)
+                postfix["success"] = f"{result['success']:.2f}"
+                bar.set_postfix(postfix, refresh=True)
             if step % config.checkpoint_interval == 0 or step == config.steps:
                 save_checkpoint(checkpoint_dir, step, agent)
     log.close()

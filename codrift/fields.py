@@ -31,6 +31,19 @@ def _safe_norm(diff: Array) -> Array:
     return jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
 
 
+def _masked_softmax(logits: Array, mask: Array | None) -> Array:
+    """Softmax over the last axis restricted to `mask`; all-zero weights where nothing is usable."""
+    if mask is None:
+        mask = jnp.ones(logits.shape, dtype=bool)
+    else:
+        mask = jnp.broadcast_to(mask, logits.shape)
+    top = jnp.max(jnp.where(mask, logits, -jnp.inf), axis=-1, keepdims=True)
+    top = jnp.where(jnp.isfinite(top), top, 0.0)
+    kernel = jnp.where(mask, jnp.exp(jnp.where(mask, logits - top, 0.0)), 0.0)
+    total = jnp.sum(kernel, axis=-1, keepdims=True)
+    return kernel / jnp.where(total > 0.0, total, 1.0)
+
+
 def mean_shift(x: Array, refs: Array, tau: float, mask: Array | None = None) -> Array:
     """Laplace-kernel mean shift of `x` (..., d) towards `refs` (..., N, d).
 
@@ -38,16 +51,7 @@ def mean_shift(x: Array, refs: Array, tau: float, mask: Array | None = None) -> 
     """
     diff = refs - x[..., None, :]
     logits = -_safe_norm(diff) / tau
-    if mask is None:
-        mask = jnp.ones(logits.shape, dtype=bool)
-    else:
-        mask = jnp.broadcast_to(mask, logits.shape)
-    masked_logits = jnp.where(mask, logits, -jnp.inf)
-    top = jnp.max(masked_logits, axis=-1, keepdims=True)
-    top = jnp.where(jnp.isfinite(top), top, 0.0)
-    kernel = jnp.where(mask, jnp.exp(jnp.where(mask, logits - top, 0.0)), 0.0)
-    total = jnp.sum(kernel, axis=-1, keepdims=True)
-    weights = kernel / jnp.where(total > 0.0, total, 1.0)
+    weights = _masked_softmax(logits, mask)
     return jnp.sum(weights[..., None] * diff, axis=-2)
 
 
@@ -63,16 +67,7 @@ def _set_mean_shift(x: Array, refs: Array, tau: float, mask: Array | None = None
     squared = jnp.maximum(squared, 0.0)
     positive = squared > 0.0
     logits = -jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0) / tau
-    if mask is None:
-        mask = jnp.ones(logits.shape, dtype=bool)
-    else:
-        mask = jnp.broadcast_to(mask, logits.shape)
-    masked_logits = jnp.where(mask, logits, -jnp.inf)
-    top = jnp.max(masked_logits, axis=-1, keepdims=True)
-    top = jnp.where(jnp.isfinite(top), top, 0.0)
-    kernel = jnp.where(mask, jnp.exp(jnp.where(mask, logits - top, 0.0)), 0.0)
-    total = jnp.sum(kernel, axis=-1, keepdims=True)
-    weights = kernel / jnp.where(total > 0.0, total, 1.0)
+    weights = _masked_softmax(logits, mask)
     # sum_j w_j (y_j - x) = W @ Y - x * sum_j w_j  (the sum is 0 when nothing is usable)
     return jnp.einsum("...mn,...nd->...md", weights, refs) - x * jnp.sum(weights, -1, keepdims=True)
 

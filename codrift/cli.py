@@ -29,7 +29,7 @@ def _add_agent_options(parser: argparse.ArgumentParser) -> None:
     for field in dataclasses.fields(CoDriftConfig):
         flag = "--" + field.name.replace("_", "-")
         group.add_argument(flag, dest=f"agent.{field.name}", type=_agent_option_type(field), default=None,
-                           help=f"default {field.default}")
+                           metavar=field.name.upper(), help=f"default {field.default}")
 
 
 def _train(args: argparse.Namespace) -> int:

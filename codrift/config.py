@@ -57,7 +57,7 @@ DEMO_CONFIG = TrainConfig(
     eval_episodes=20,
     log_interval=500,
     checkpoint_interval=2_000,
-    run_name="demo/scene-play-singletask-task1-v0",
+    output_dir="runs/demo",
     dataset_episodes=60,
     agent={
         "actor_hidden_dims": (256, 256),

@@ -98,6 +98,29 @@ def resolved_config(config: TrainConfig, agent: CoDriftAgent, dataset_path: Path
     }
 
 
+# Settings that may differ between a run and its resumption.
+RESUMABLE_CHANGES = ("steps", "progress", "eval_episodes", "eval_interval", "log_interval", "checkpoint_interval")
+
+
+def _check_resumable(run_dir: Path, resolved: dict[str, Any]) -> None:
+    """Refuse to continue a run directory whose checkpoints come from a different configuration."""
+    import json
+
+    path = run_dir / "config.json"
+    if not path.exists() or latest_step(run_dir / "checkpoints") is None:
+        return
+    old = json.loads(path.read_text())
+    new = json.loads(json.dumps(resolved))  # same list/tuple normalisation as the saved file
+    differences = sorted(k for k in set(old["agent"]) | set(new["agent"]) if old["agent"].get(k) != new["agent"].get(k))
+    differences += sorted(f"train.{k}" for k in set(old["train"]) | set(new["train"])
+                          if k not in RESUMABLE_CHANGES and old["train"].get(k) != new["train"].get(k))
+    if differences:
+        raise ValueError(
+            f"{run_dir} already holds checkpoints of a run with other settings ({', '.join(differences)}); "
+            "pass another --run-name or --output-dir, or delete that directory to start over"
+        )
+
+
 def train(config: TrainConfig) -> Path:
     from tqdm.auto import tqdm
 
@@ -109,7 +132,9 @@ def train(config: TrainConfig) -> Path:
     agent = build_agent(config, train_data.observation_dim, train_data.action_dim)
     run_dir = run_dir_of(config)
     run_dir.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(run_dir / "config.json", resolved_config(config, agent, dataset_path, train_data))
+    resolved = resolved_config(config, agent, dataset_path, train_data)
+    _check_resumable(run_dir, resolved)
+    write_json_atomic(run_dir / "config.json", resolved)
 
     checkpoint_dir = run_dir / "checkpoints"
     start = 0

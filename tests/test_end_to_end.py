@@ -53,7 +53,7 @@ def test_train_writes_every_output_and_eval_reloads(dataset_dir, tmp_path, capsy
     assert (run / "eval-step150-seed0.json").is_file()
 
 
-def test_resume_continues_from_the_last_checkpoint(dataset_dir, tmp_path):
+def test_resume_continues_from_the_last_checkpoint(dataset_dir, tmp_path, capsys):
     common = ["train", "--task", TASK, "--dataset-dir", str(dataset_dir), "--dataset-episodes", "2",
               "--log-interval", "100", "--eval-episodes", "0", "--checkpoint-interval", "100",
               "--output-dir", str(tmp_path), "--run-name", "run", "--no-progress", *TINY]
@@ -61,6 +61,10 @@ def test_resume_continues_from_the_last_checkpoint(dataset_dir, tmp_path):
     assert main(common + ["--steps", "300"]) == 0
     steps = [json.loads(line)["step"] for line in (tmp_path / "run" / "train.jsonl").read_text().splitlines()]
     assert steps == [100, 200, 300]
+    # Continuing the same directory with other agent settings would mix two runs: refused.
+    assert main(common + ["--steps", "400", "--alpha", "3"]) == 2
+    assert "other settings (alpha" in capsys.readouterr().err
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["steps"] == 300
 
 
 def test_bad_input_gives_a_clear_error(tmp_path, capsys):

@@ -86,7 +86,8 @@ def _stack_probability(env_name: str, rng: np.random.Generator) -> float:
 
 
 def _healthy(env_name: str, qpos: np.ndarray) -> bool:
-    """Scene episodes occasionally end with an object pushed through the table; OGBench redoes them."""
+    """OGBench regenerates unhealthy scene episodes. Its exact criterion is not in the notes; ours
+    (finite state, the cube never below the table) is our own stand-in for it."""
     if not np.all(np.isfinite(qpos)):
         return False
     if env_name.startswith("scene"):

@@ -1,0 +1,5 @@
+import sys
+
+from codrift.cli import main
+
+sys.exit(main())

@@ -51,8 +51,11 @@ def _train(args: argparse.Namespace) -> int:
     summary = json.loads((run_dir / "summary.json").read_text())
     for row in summary["evaluations"]:
         print(f"step {row['step']:>8}: success {row['success']:.3f} over {int(row['episodes'])} episodes")
-    print(f"score {summary['score']}  ({summary['score_protocol']})")
-    print(f"wall time {summary['wall_time_s']:.0f} s, {summary['update_steps_per_s']:.1f} update steps/s")
+    score = "n/a (no evaluation)" if summary["score"] is None else f"{summary['score']:.1f}"
+    print(f"score {score}  ({summary['score_protocol']})")
+    rate = summary["update_steps_per_s"]
+    print(f"wall time {summary['wall_time_s']:.0f} s"
+          + (f", {rate:.1f} update steps/s" if rate is not None else " (already trained to --steps; nothing to do)"))
     print(f"run directory: {run_dir}")
     return 0
 

@@ -145,9 +145,12 @@ def train(config: TrainConfig) -> Path:
     log = MetricsLog(run_dir)
     data = {k: jnp.asarray(v) for k, v in train_data.arrays.items()}
     length = _chunk_length(config)
-    chunk = make_update_chunk(agent.config.batch_size, length)
     val_rng = np.random.default_rng(config.seed + 1)
     key = jax.random.fold_in(jax.random.PRNGKey(config.seed), start)
+    compile_start = time.time()
+    # Compiled ahead of the loop so that steps/s measures training, not XLA compilation.
+    chunk = make_update_chunk(agent.config.batch_size, length).lower(agent, data, key).compile()
+    compile_time = time.time() - compile_start
     wall_start, trained_time, step = time.time(), 0.0, start
     postfix: dict[str, str] = {}
     with tqdm(total=config.steps, initial=start, desc=task.name, unit="step", disable=not config.progress) as bar:
@@ -189,6 +192,7 @@ def train(config: TrainConfig) -> Path:
         "seed": config.seed,
         "steps": config.steps,
         "wall_time_s": time.time() - wall_start,
+        "compile_time_s": compile_time,
         "update_steps_per_s": (config.steps - start) / max(trained_time, 1e-9) if step > start else None,
         "evaluations": evals,
         "final_success": evals[-1]["success"] if evals else None,

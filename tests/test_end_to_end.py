@@ -59,6 +59,7 @@ def test_resume_continues_from_the_last_checkpoint(dataset_dir, tmp_path, capsys
               "--output-dir", str(tmp_path), "--run-name", "run", "--no-progress", *TINY]
     assert main(common + ["--steps", "200"]) == 0
     assert main(common + ["--steps", "300"]) == 0
+    assert main(common + ["--steps", "300"]) == 0  # already finished: nothing to train, still a summary
     steps = [json.loads(line)["step"] for line in (tmp_path / "run" / "train.jsonl").read_text().splitlines()]
     assert steps == [100, 200, 300]
     # Continuing the same directory with other agent settings would mix two runs: refused.

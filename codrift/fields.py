@@ -24,11 +24,14 @@ import jax.numpy as jnp
 Array = jax.Array
 
 
-def _safe_norm(diff: Array) -> Array:
-    """||diff|| over the last axis, with a zero (not NaN) gradient where diff == 0."""
-    squared = jnp.sum(jnp.square(diff), axis=-1)
+def _safe_sqrt(squared: Array) -> Array:
+    """sqrt with a zero (not NaN) gradient at 0: coincident points are common (self, duplicates)."""
     positive = squared > 0.0
     return jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
+
+
+def _safe_norm(diff: Array) -> Array:
+    return _safe_sqrt(jnp.sum(jnp.square(diff), axis=-1))
 
 
 def _masked_softmax(logits: Array, mask: Array | None) -> Array:
@@ -64,9 +67,7 @@ def _set_mean_shift(x: Array, refs: Array, tau: float, mask: Array | None = None
         + jnp.sum(jnp.square(refs), -1)[..., None, :]
         - 2.0 * jnp.einsum("...md,...nd->...mn", x, refs)
     )
-    squared = jnp.maximum(squared, 0.0)
-    positive = squared > 0.0
-    logits = -jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0) / tau
+    logits = -_safe_sqrt(jnp.maximum(squared, 0.0)) / tau
     weights = _masked_softmax(logits, mask)
     # sum_j w_j (y_j - x) = W @ Y - x * sum_j w_j  (the sum is 0 when nothing is usable)
     return jnp.einsum("...mn,...nd->...md", weights, refs) - x * jnp.sum(weights, -1, keepdims=True)

@@ -77,11 +77,6 @@ def make_policy(agent, seed: int):
     return policy
 
 
-def build_agent(config: TrainConfig, observation_dim: int, action_dim: int) -> CoDriftAgent:
-    agent_config = resolve_agent_config(CoDriftConfig, config.task, action_dim, config.agent)
-    return CoDriftAgent.create(config.seed, observation_dim, action_dim, agent_config)
-
-
 def resolved_config(config: TrainConfig, agent: CoDriftAgent, dataset_path: Path, data: Dataset) -> dict[str, Any]:
     import flax
     import ogbench
@@ -125,11 +120,12 @@ def train(config: TrainConfig) -> Path:
     from tqdm.auto import tqdm
 
     task = parse_task(config.task)
-    # Bad agent options fail here, before any dataset is generated or downloaded.
-    resolve_agent_config(CoDriftConfig, config.task, make_env(task).action_space.shape[-1], config.agent)
+    env = make_env(task)
+    # Resolved before any dataset is generated or downloaded, so bad agent options fail at once.
+    agent_config = resolve_agent_config(CoDriftConfig, config.task, env.action_space.shape[-1], config.agent)
     dataset_path = ensure_dataset(task.dataset, config.dataset_dir, config.dataset_episodes, config.dataset_seed)
-    env, train_data, val_data = load_task(task, dataset_path)
-    agent = build_agent(config, train_data.observation_dim, train_data.action_dim)
+    env, train_data, val_data = load_task(task, dataset_path, env)
+    agent = CoDriftAgent.create(config.seed, train_data.observation_dim, train_data.action_dim, agent_config)
     run_dir = run_dir_of(config)
     run_dir.mkdir(parents=True, exist_ok=True)
     resolved = resolved_config(config, agent, dataset_path, train_data)

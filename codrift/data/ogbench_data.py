@@ -142,12 +142,16 @@ def make_env(task: str | OGBenchTask, **env_kwargs):
     return ogbench.make_env_and_datasets(task.name, env_only=True, **env_kwargs)
 
 
-def load_task(task: str | OGBenchTask, train_path: str | os.PathLike) -> tuple[object, Dataset, Dataset]:
-    """(env, train, val) for a task, from a validated training file and its `-val.npz` sibling."""
+def load_task(task: str | OGBenchTask, train_path: str | os.PathLike, env=None) -> tuple[object, Dataset, Dataset]:
+    """(env, train, val) for a task, from a validated training file and its `-val.npz` sibling.
+
+    Pass `env` (from `make_env`) to relabel with it instead of building a second environment."""
     import ogbench
 
     task = parse_task(task) if isinstance(task, str) else task
-    env, train, val = ogbench.make_env_and_datasets(task.name, dataset_path=str(train_path))
+    if env is None:
+        env = make_env(task)
+    train, val = ogbench.make_env_and_datasets(task.name, dataset_path=str(train_path), dataset_only=True, cur_env=env)
     env_dim = env.observation_space.shape[-1]
     action_dim = env.action_space.shape[-1]
     datasets = []

@@ -1,4 +1,4 @@
-"""`codrift` command line: train, eval, data generate."""
+"""`codrift` command line: train, eval, tasks, data generate."""
 
 from __future__ import annotations
 
@@ -9,27 +9,38 @@ import sys
 import typing
 from pathlib import Path
 
-from codrift.agents.codrift import CoDriftConfig
+from codrift.agents import AGENTS, get_agent
 from codrift.config import DEMO_CONFIG, TrainConfig
 
 
-def _agent_option_type(field: dataclasses.Field):
-    hint = typing.get_type_hints(CoDriftConfig)[field.name]
+def _agent_option_type(config_cls: type, field: dataclasses.Field):
+    hint = typing.get_type_hints(config_cls)[field.name]
     if hint is bool:
         return lambda s: {"true": True, "1": True, "false": False, "0": False}[s.lower()]
     if typing.get_origin(hint) is tuple:
         return lambda s: tuple(int(x) for x in s.split(",") if x)
     if typing.get_origin(hint) is typing.Literal:
         return str
+    if typing.get_origin(hint) is not None:  # Optional[...] and other unions: the first concrete type
+        return next(a for a in typing.get_args(hint) if a is not type(None))
     return hint
 
 
-def _add_agent_options(parser: argparse.ArgumentParser) -> None:
-    group = parser.add_argument_group("agent options (default: the task table, then CoDriftConfig)")
-    for field in dataclasses.fields(CoDriftConfig):
+def _add_agent_options(parser: argparse.ArgumentParser, agent_name: str) -> None:
+    config_cls = get_agent(agent_name).config_class
+    group = parser.add_argument_group(f"{agent_name} options (default: the task table, then {config_cls.__name__})")
+    for field in dataclasses.fields(config_cls):
         flag = "--" + field.name.replace("_", "-")
-        group.add_argument(flag, dest=f"agent.{field.name}", type=_agent_option_type(field), default=None,
+        group.add_argument(flag, dest=f"agent.{field.name}", type=_agent_option_type(config_cls, field), default=None,
                            metavar=field.name.upper(), help=f"default {field.default}")
+
+
+def _selected_agent(argv: list[str]) -> str:
+    """The `--agent` value, read before the full parse because each agent has its own options."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--agent", default="codrift")
+    name = pre.parse_known_args(argv)[0].agent
+    return name if name in AGENTS else "codrift"  # an unknown name fails in the full parse
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -37,10 +48,12 @@ def _train(args: argparse.Namespace) -> int:
 
     agent = {k.removeprefix("agent."): v for k, v in vars(args).items() if k.startswith("agent.") and v is not None}
     base = DEMO_CONFIG if args.task is None else TrainConfig(task=args.task)
-    changes = {name: getattr(args, name) for name in ("seed", "steps", "eval_interval", "eval_episodes",
-                                                       "log_interval", "checkpoint_interval", "output_dir",
-                                                       "run_name", "dataset_dir", "dataset_episodes")
+    changes = {name: getattr(args, name) for name in ("seed", "steps", "online_steps", "eval_interval",
+                                                       "eval_episodes", "log_interval", "checkpoint_interval",
+                                                       "output_dir", "run_name", "dataset_dir", "dataset_episodes",
+                                                       "setting")
                if getattr(args, name) is not None}
+    changes["agent_name"] = args.agent
     if args.no_progress:
         changes["progress"] = False
     config = base.replace(agent={**base.agent, **agent}, **changes)
@@ -61,15 +74,16 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from codrift.data.ogbench_data import make_env
+    from codrift.data.sources import make_eval_env
     from codrift.evaluation import evaluate
     from codrift.records import write_json_atomic
+    from codrift.tasks import get_task
     from codrift.train import load_run, make_policy
 
     agent, step, resolved = load_run(args.run_dir, args.step)
-    task = resolved["train"]["task"]
-    result = evaluate(make_policy(agent, args.seed), make_env(task), args.episodes, seed=args.seed)
-    result.update(task=task, checkpoint_step=step)
+    task = get_task(resolved["train"]["task"], resolved["train"]["setting"])
+    result = evaluate(make_policy(agent, args.seed), make_eval_env(task), args.episodes, seed=args.seed, task=task)
+    result.update(task=task.name, checkpoint_step=step)
     out = Path(args.run_dir) / f"eval-step{step}-seed{args.seed}.json"
     write_json_atomic(out, result)
     print(json.dumps(result, indent=2))
@@ -87,14 +101,37 @@ def _generate(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _tasks(args: argparse.Namespace) -> int:
+    from codrift.tasks import list_tasks
+
+    rows = list_tasks(args.suite, args.setting, include_extra=not args.paper_only)
+    if not rows:
+        print(f"no task matches suite={args.suite!r} setting={args.setting!r}", file=sys.stderr)
+        return 2
+    columns = ("name", "suite", "setting", "discount", "q_agg", "fql_alpha", "steps", "online_steps",
+               "eval_interval", "episode_length", "score_kind")
+    table = [[str(getattr(row, c)) for c in columns] for row in rows]
+    widths = [max(len(c), *(len(r[i]) for r in table)) for i, c in enumerate(columns)]
+    print("  ".join(c.ljust(w) for c, w in zip(columns, widths)))
+    for r in table:
+        print("  ".join(v.ljust(w) for v, w in zip(r, widths)))
+    print(f"{len(rows)} task(s)")
+    return 0
+
+
+def build_parser(agent_name: str = "codrift") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="codrift", description="Compositional drifting policies for offline RL.")
     commands = parser.add_subparsers(dest="command", required=True)
 
-    train = commands.add_parser("train", help="train offline on an OGBench single task (no task: the demo)")
-    train.add_argument("--task", help="e.g. cube-single-play-singletask-task2-v0; omitted: the embedded demo")
+    train = commands.add_parser("train", help="train on a registered task (no task: the demo)")
+    train.add_argument("--task", help="e.g. cube-single-play-singletask-task2-v0 (`codrift tasks` lists them); "
+                       "omitted: the embedded demo")
+    train.add_argument("--agent", choices=sorted(AGENTS), default="codrift")
+    train.add_argument("--setting", choices=["offline", "offline-to-online"],
+                       help="which registry row of the task to use (default: offline)")
     train.add_argument("--seed", type=int)
-    train.add_argument("--steps", type=int)
+    train.add_argument("--steps", type=int, help="offline gradient steps (default: the task table)")
+    train.add_argument("--online-steps", type=int, help="environment steps after the offline phase")
     train.add_argument("--eval-interval", type=int)
     train.add_argument("--eval-episodes", type=int)
     train.add_argument("--log-interval", type=int)
@@ -105,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--dataset-episodes", type=int,
                        help="generate this many oracle episodes locally instead of using the official dataset")
     train.add_argument("--no-progress", action="store_true")
-    _add_agent_options(train)
+    _add_agent_options(train, agent_name)
     train.set_defaults(func=_train)
 
     ev = commands.add_parser("eval", help="evaluate a run's checkpoint in the environment")
@@ -114,6 +151,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=int, default=50)
     ev.add_argument("--seed", type=int, default=0)
     ev.set_defaults(func=_eval)
+
+    tasks = commands.add_parser("tasks", help="list the task registry")
+    tasks.add_argument("--suite", choices=["ogbench", "ogbench-pixel", "ogbench-extra", "d4rl-antmaze", "d4rl-adroit"])
+    tasks.add_argument("--setting", choices=["offline", "offline-to-online"])
+    tasks.add_argument("--paper-only", action="store_true", help="hide the tasks we add beyond the paper's")
+    tasks.set_defaults(func=_tasks)
 
     data = commands.add_parser("data", help="datasets")
     data_commands = data.add_subparsers(dest="data_command", required=True)
@@ -127,7 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser(_selected_agent(argv)).parse_args(argv)
     try:
         return args.func(args)
     except (ValueError, FileNotFoundError, FloatingPointError) as error:

@@ -8,15 +8,21 @@ from typing import Any
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
+    """`None` means "the task registry's value" (`codrift/tasks.py`); `train` resolves it and saves
+    the resolved values in the run's config.json."""
+
     task: str = "cube-single-play-singletask-task2-v0"
+    agent_name: str = "codrift"  # a key of `codrift.agents.AGENTS`
+    setting: str = "offline"  # or "offline-to-online" (the registry holds both settings' rows)
     seed: int = 0
-    steps: int = 1_000_000
-    eval_interval: int = 100_000
+    steps: int | None = None  # offline gradient steps
+    online_steps: int | None = None  # environment steps after the offline phase (0: none)
+    eval_interval: int | None = None
     eval_episodes: int = 50
     log_interval: int = 5_000
-    checkpoint_interval: int = 100_000
+    checkpoint_interval: int | None = None  # default: the evaluation interval
     output_dir: str = "runs"
-    run_name: str | None = None  # default: <task>/codrift-seed<seed>
+    run_name: str | None = None  # default: <task>/<agent_name>-seed<seed>
     dataset_dir: str | None = None  # default: where OGBench keeps data (~/.ogbench/data)
     # Generate this many oracle episodes locally (cached) instead of using the official file.
     dataset_episodes: int | None = None
@@ -26,10 +32,23 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         for name in ("steps", "eval_interval", "log_interval", "checkpoint_interval"):
-            if getattr(self, name) < 1:
+            if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.online_steps is not None and self.online_steps < 0:
+            raise ValueError(f"TrainConfig.online_steps must be >= 0, got {self.online_steps}")
+        if self.setting not in ("offline", "offline-to-online"):
+            raise ValueError(f"TrainConfig.setting must be 'offline' or 'offline-to-online', got {self.setting!r}")
         if self.eval_episodes < 0:
             raise ValueError(f"TrainConfig.eval_episodes must be >= 0, got {self.eval_episodes}")
+
+    def resolve(self, task) -> "TrainConfig":
+        """Fill every `None` schedule value from the registry row `task` (a `TaskSpec`)."""
+        steps = task.steps if self.steps is None else self.steps
+        online = task.online_steps if self.online_steps is None else self.online_steps
+        eval_interval = task.eval_interval if self.eval_interval is None else self.eval_interval
+        checkpoint = eval_interval if self.checkpoint_interval is None else self.checkpoint_interval
+        return self.replace(steps=steps, online_steps=online, eval_interval=eval_interval,
+                            checkpoint_interval=checkpoint)
 
     def replace(self, **changes: Any) -> "TrainConfig":
         return dataclasses.replace(self, **changes)

@@ -9,8 +9,9 @@ import numpy as np
 Policy = Callable[[np.ndarray, int], np.ndarray]  # (observation, step seed) -> action
 
 
-def evaluate(policy: Policy, env, num_episodes: int, seed: int = 0) -> dict[str, float]:
-    """Run `num_episodes` episodes; success is `info['success']` at each episode's end."""
+def evaluate(policy: Policy, env, num_episodes: int, seed: int = 0, task=None) -> dict[str, float]:
+    """Run `num_episodes` episodes; success is `info['success']` at each episode's end. With a
+    `task` (a `TaskSpec`) whose score is D4RL's, the mean normalized return is added."""
     successes, returns, lengths = [], [], []
     for episode in range(num_episodes):
         observation, info = env.reset(seed=seed + episode)
@@ -24,12 +25,20 @@ def evaluate(policy: Policy, env, num_episodes: int, seed: int = 0) -> dict[str,
         successes.append(float(info.get("success", 0.0)))
         returns.append(total)
         lengths.append(steps)
-    return {
+    result = {
         "success": float(np.mean(successes)),
         "return": float(np.mean(returns)),
         "episode_length": float(np.mean(lengths)),
         "episodes": float(num_episodes),
     }
+    if task is not None and task.score_kind == "d4rl_normalized":
+        result["normalized_return"] = d4rl_normalized_score(result["return"], task.reference_min, task.reference_max)
+    return result
+
+
+def d4rl_normalized_score(episode_return: float, reference_min: float, reference_max: float) -> float:
+    """D4RL's normalized score, 100 * (R - R_random) / (R_expert - R_random)."""
+    return 100.0 * (episode_return - reference_min) / (reference_max - reference_min)
 
 
 def ogbench_score(successes: Sequence[float], last: int = 3) -> float:
@@ -37,3 +46,14 @@ def ogbench_score(successes: Sequence[float], last: int = 3) -> float:
     if not successes:
         raise ValueError("no evaluation was run, so there is no protocol score")
     return 100.0 * float(np.mean(list(successes)[-last:]))
+
+
+def task_score(task, evaluations: Sequence[dict[str, float]]) -> float:
+    """The protocol score of a run from its evaluations (`task` is its `TaskSpec`): OGBench averages the
+    last three evaluations' success; D4RL reports the final evaluation (success, or normalized return)."""
+    if not evaluations:
+        raise ValueError("no evaluation was run, so there is no protocol score")
+    if task.suite.startswith("d4rl"):
+        final = evaluations[-1]
+        return float(final["normalized_return"]) if task.score_kind == "d4rl_normalized" else 100.0 * final["success"]
+    return ogbench_score([e["success"] for e in evaluations])

@@ -18,20 +18,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from codrift.agents.codrift import CoDriftAgent, CoDriftConfig
+from codrift.agents import get_agent
 from codrift.checkpoints import latest_step, restore_checkpoint, save_checkpoint
 from codrift.config import TrainConfig
 from codrift.data.dataset import Dataset
-from codrift.data.ogbench_data import ensure_dataset, load_task, make_env, parse_task
-from codrift.evaluation import evaluate, ogbench_score
+from codrift.data.sources import load_benchmark, make_eval_env
+from codrift.evaluation import evaluate, task_score
 from codrift.records import MetricsLog, read_jsonl, write_json_atomic
-from codrift.tasks import resolve_agent_config
+from codrift.tasks import TaskSpec, get_task, resolve_agent_config
 
 MAX_CHUNK = 1000
 
 
 def run_dir_of(config: TrainConfig) -> Path:
-    name = config.run_name or f"{config.task}/codrift-seed{config.seed}"
+    name = config.run_name or f"{config.task}/{config.agent_name}-seed{config.seed}"
     return Path(config.output_dir).expanduser() / name
 
 
@@ -59,14 +59,6 @@ def make_update_chunk(batch_size: int, length: int):
     return chunk
 
 
-@jax.jit
-def _validation_metrics(agent, batch, key):
-    critic_key, actor_key = jax.random.split(key)
-    _, critic_info = agent.critic_loss(agent.critic.params, batch, critic_key)
-    _, actor_info = agent.actor_loss(agent.actor.params, batch, actor_key)
-    return {**critic_info, **actor_info}
-
-
 def make_policy(agent, seed: int):
     base = jax.random.PRNGKey(seed)
 
@@ -77,17 +69,19 @@ def make_policy(agent, seed: int):
     return policy
 
 
-def resolved_config(config: TrainConfig, agent: CoDriftAgent, dataset_path: Path, data: Dataset) -> dict[str, Any]:
+def resolved_config(config: TrainConfig, task: TaskSpec, agent, dataset_path: Path, data: Dataset) -> dict[str, Any]:
     import flax
     import ogbench
 
     return {
         "train": config.to_dict(),
-        "agent_name": "codrift",
+        "task": dataclasses.asdict(task),
+        "agent_name": config.agent_name,
         "agent": dataclasses.asdict(agent.config),
         "dataset_path": str(dataset_path),
         "dataset_transitions": len(data),
         "observation_dim": data.observation_dim,
+        "observation_shape": list(data.arrays["observations"].shape[1:]),
         "action_dim": data.action_dim,
         "versions": {"jax": jax.__version__, "flax": flax.__version__, "ogbench": getattr(ogbench, "__version__", "?")},
     }
@@ -119,16 +113,19 @@ def _check_resumable(run_dir: Path, resolved: dict[str, Any]) -> None:
 def train(config: TrainConfig) -> Path:
     from tqdm.auto import tqdm
 
-    task = parse_task(config.task)
-    env = make_env(task)
+    task = get_task(config.task, config.setting)
+    config = config.resolve(task)
+    agent_cls = get_agent(config.agent_name)
+    env = make_eval_env(task)
     # Resolved before any dataset is generated or downloaded, so bad agent options fail at once.
-    agent_config = resolve_agent_config(CoDriftConfig, config.task, env.action_space.shape[-1], config.agent)
-    dataset_path = ensure_dataset(task.dataset, config.dataset_dir, config.dataset_episodes, config.dataset_seed)
-    env, train_data, val_data = load_task(task, dataset_path, env)
-    agent = CoDriftAgent.create(config.seed, train_data.observation_dim, train_data.action_dim, agent_config)
+    agent_config = resolve_agent_config(agent_cls, task, env.action_space.shape[-1], config.agent)
+    loaded = load_benchmark(task, config.dataset_dir, config.dataset_episodes, config.dataset_seed, env)
+    env, train_data, val_data, dataset_path = loaded.env, loaded.train, loaded.val, loaded.dataset_path
+    observation_shape = tuple(train_data.arrays["observations"].shape[1:])
+    agent = agent_cls.create(config.seed, observation_shape, train_data.action_dim, agent_config)
     run_dir = run_dir_of(config)
     run_dir.mkdir(parents=True, exist_ok=True)
-    resolved = resolved_config(config, agent, dataset_path, train_data)
+    resolved = resolved_config(config, task, agent, dataset_path, train_data)
     _check_resumable(run_dir, resolved)
     write_json_atomic(run_dir / "config.json", resolved)
 
@@ -168,12 +165,13 @@ def train(config: TrainConfig) -> Path:
                 steps_per_s = (step - start) / max(trained_time, 1e-9)
                 log.write("train", step, {**info, "steps_per_s": steps_per_s})
                 val_batch = {k: jnp.asarray(v) for k, v in val_data.sample(agent.config.batch_size, val_rng).items()}
-                val_info = jax.device_get(_validation_metrics(agent, val_batch, jax.random.PRNGKey(step)))
+                val_info = jax.device_get(agent.validation_metrics(val_batch, jax.random.PRNGKey(step)))
                 log.write("val", step, val_info)
                 postfix["steps_per_s"] = f"{steps_per_s:.1f}"
                 bar.set_postfix(postfix, refresh=False)
             if config.eval_episodes and (step % config.eval_interval == 0 or step == config.steps):
-                result = evaluate(make_policy(agent, config.seed + step), env, config.eval_episodes, seed=config.seed)
+                result = evaluate(make_policy(agent, config.seed + step), env, config.eval_episodes, seed=config.seed,
+                                  task=task)
                 log.write("eval", step, result)
                 evals.append({"step": step, **result})
                 postfix["success"] = f"{result['success']:.2f}"
@@ -184,7 +182,7 @@ def train(config: TrainConfig) -> Path:
 
     summary = {
         "task": task.name,
-        "agent": "codrift",
+        "agent": config.agent_name,
         "seed": config.seed,
         "steps": config.steps,
         "wall_time_s": time.time() - wall_start,
@@ -192,8 +190,8 @@ def train(config: TrainConfig) -> Path:
         "update_steps_per_s": (config.steps - start) / max(trained_time, 1e-9) if step > start else None,
         "evaluations": evals,
         "final_success": evals[-1]["success"] if evals else None,
-        "score": ogbench_score([e["success"] for e in evals]) if evals else None,
-        "score_protocol": "100 x mean success of the last 3 evaluations (FQL's OGBench protocol)",
+        "score": task_score(task, evals) if evals else None,
+        "score_protocol": task.score_protocol,
         "run_dir": str(run_dir),
     }
     write_json_atomic(run_dir / "summary.json", summary)
@@ -210,8 +208,8 @@ def load_run(run_dir: str | Path, step: int | None = None):
         raise FileNotFoundError(f"{run_dir} is not a codrift run directory (no config.json)")
     resolved = json.loads(config_path.read_text())
     agent_values = {k: tuple(v) if isinstance(v, list) else v for k, v in resolved["agent"].items()}
-    template = CoDriftAgent.create(
-        resolved["train"]["seed"], resolved["observation_dim"], resolved["action_dim"], CoDriftConfig(**agent_values)
-    )
+    agent_cls = get_agent(resolved["agent_name"])
+    template = agent_cls.create(resolved["train"]["seed"], tuple(resolved["observation_shape"]),
+                                resolved["action_dim"], agent_cls.config_class(**agent_values))
     agent, step = restore_checkpoint(run_dir / "checkpoints", template, step)
     return agent, step, resolved

@@ -1,0 +1,21 @@
+"""Agent registry: `codrift train --agent NAME` picks one of these.
+
+Every agent is one file with a frozen config dataclass (`config_class`) and a `flax.struct`
+agent offering `create(seed, observation_shape, action_dim, config)`, jitted `update(batch) ->
+(agent, info)`, `validation_metrics(batch, rng) -> info` and `sample_actions(observations, rng)`.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+AGENTS: dict[str, str] = {
+    "codrift": "codrift.agents.codrift:CoDriftAgent",
+}
+
+
+def get_agent(name: str) -> type:
+    if name not in AGENTS:
+        raise ValueError(f"unknown agent {name!r}; choose one of {', '.join(sorted(AGENTS))}")
+    module, cls = AGENTS[name].split(":")
+    return getattr(importlib.import_module(module), cls)

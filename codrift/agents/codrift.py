@@ -9,14 +9,14 @@ Two critics learn by TD with target a' ~ pi(s') and Polyak-averaged target netwo
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import flax
 import jax
 import jax.numpy as jnp
-import optax
 from flax.training.train_state import TrainState
 
+from codrift.agents.common import aggregate_q, example_inputs, make_train_state, polyak_update, td_target
 from codrift.fields import codrift_field, conditional_field, marginal_field
 from codrift.networks import CriticEnsemble, GeneratorPolicy
 
@@ -61,6 +61,8 @@ class CoDriftConfig:
 
 
 class CoDriftAgent(flax.struct.PyTreeNode):
+    config_class: ClassVar[type] = CoDriftConfig
+
     rng: jax.Array
     actor: TrainState
     critic: TrainState
@@ -68,24 +70,23 @@ class CoDriftAgent(flax.struct.PyTreeNode):
     config: CoDriftConfig = flax.struct.field(pytree_node=False)
     action_dim: int = flax.struct.field(pytree_node=False)
 
+    @staticmethod
+    def alpha_from_fql(fql_alpha: float, action_dim: int) -> float:
+        """CoDrift's drift weight for a task where FQL uses `fql_alpha`: the same behaviour-to-value
+        balance on a particle's gradient (README, "The method and the defaults"); our conversion."""
+        return 2.0 * fql_alpha / action_dim
+
     @classmethod
-    def create(cls, seed: int, observation_dim: int, action_dim: int, config: CoDriftConfig) -> "CoDriftAgent":
+    def create(cls, seed: int, observation_shape: int | tuple[int, ...], action_dim: int,
+               config: CoDriftConfig) -> "CoDriftAgent":
         rng, actor_key, critic_key = jax.random.split(jax.random.PRNGKey(seed), 3)
-        example_obs = jnp.zeros((1, observation_dim))
-        example_act = jnp.zeros((1, action_dim))
+        example_obs, example_act = example_inputs(observation_shape, action_dim)
         actor_net = GeneratorPolicy(config.actor_hidden_dims, action_dim, config.actor_layer_norm)
         critic_net = CriticEnsemble(config.critic_hidden_dims, num_critics=2, layer_norm=config.critic_layer_norm)
-        actor_params = actor_net.init(actor_key, example_obs, example_act)["params"]
-        critic_params = critic_net.init(critic_key, example_obs, example_act)["params"]
-        tx = optax.adam(config.learning_rate)
-        return cls(
-            rng=rng,
-            actor=TrainState.create(apply_fn=actor_net.apply, params=actor_params, tx=tx),
-            critic=TrainState.create(apply_fn=critic_net.apply, params=critic_params, tx=tx),
-            target_critic_params=critic_params,
-            config=config,
-            action_dim=action_dim,
-        )
+        actor = make_train_state(actor_net, actor_key, example_obs, example_act, learning_rate=config.learning_rate)
+        critic = make_train_state(critic_net, critic_key, example_obs, example_act, learning_rate=config.learning_rate)
+        return cls(rng=rng, actor=actor, critic=critic, target_critic_params=critic.params, config=config,
+                   action_dim=action_dim)
 
     def _act(self, actor_params, observations: jax.Array, noise: jax.Array) -> jax.Array:
         return self.actor.apply_fn({"params": actor_params}, observations, noise)
@@ -97,8 +98,7 @@ class CoDriftAgent(flax.struct.PyTreeNode):
         noise = jax.random.normal(rng, batch["actions"].shape)
         next_actions = jax.lax.stop_gradient(self._act(self.actor.params, batch["next_observations"], noise))
         next_q = self._q(self.target_critic_params, batch["next_observations"], next_actions)
-        next_q = next_q.mean(0) if self.config.q_agg == "mean" else next_q.min(0)
-        target = batch["rewards"] + self.config.discount * batch["masks"] * next_q
+        target = td_target(batch["rewards"], batch["masks"], aggregate_q(next_q, self.config.q_agg), self.config.discount)
         q = self._q(critic_params, batch["observations"], batch["actions"])
         loss = jnp.mean(jnp.square(q - target))
         return loss, {"critic_loss": loss, "q_mean": q.mean(), "q_max": q.max(), "q_min": q.min()}
@@ -146,10 +146,16 @@ class CoDriftAgent(flax.struct.PyTreeNode):
         actor_grads, actor_info = jax.grad(self.actor_loss, has_aux=True)(self.actor.params, batch, actor_key)
         critic = self.critic.apply_gradients(grads=critic_grads)
         actor = self.actor.apply_gradients(grads=actor_grads)
-        rate = self.config.target_update_rate
-        target = jax.tree_util.tree_map(lambda p, t: rate * p + (1 - rate) * t, critic.params, self.target_critic_params)
+        target = polyak_update(critic.params, self.target_critic_params, self.config.target_update_rate)
         agent = self.replace(rng=rng, actor=actor, critic=critic, target_critic_params=target)
         return agent, {**critic_info, **actor_info}
+
+    @jax.jit
+    def validation_metrics(self, batch: Batch, rng: jax.Array) -> dict:
+        critic_key, actor_key = jax.random.split(rng)
+        _, critic_info = self.critic_loss(self.critic.params, batch, critic_key)
+        _, actor_info = self.actor_loss(self.actor.params, batch, actor_key)
+        return {**critic_info, **actor_info}
 
     @jax.jit
     def sample_actions(self, observations: jax.Array, rng: jax.Array) -> jax.Array:

@@ -1,0 +1,42 @@
+"""One entry point from a registry row to (environment, train data, validation data), whatever
+the suite: OGBench files (official or generated here) or D4RL data."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any
+
+from codrift.data.dataset import Dataset
+from codrift.tasks import TaskSpec
+
+
+@dataclasses.dataclass
+class LoadedTask:
+    env: Any
+    train: Dataset
+    val: Dataset
+    dataset_path: Path
+
+
+def make_eval_env(task: TaskSpec):
+    """The environment a task is evaluated in (no dataset, no network)."""
+    if task.suite.startswith("ogbench"):
+        from codrift.data.ogbench_data import make_env, parse_task
+
+        return make_env(parse_task(task.name))
+    raise ValueError(f"no environment support for suite {task.suite!r} yet")
+
+
+def load_benchmark(task: TaskSpec, dataset_dir: str | os.PathLike | None = None, dataset_episodes: int | None = None,
+                   dataset_seed: int = 0, env=None) -> LoadedTask:
+    """Find (or generate, or download) the task's data, relabel it for the task and load it."""
+    if task.suite.startswith("ogbench"):
+        from codrift.data.ogbench_data import ensure_dataset, load_task, parse_task
+
+        og_task = parse_task(task.name)
+        path = ensure_dataset(og_task.dataset, dataset_dir, dataset_episodes, dataset_seed)
+        env, train, val = load_task(og_task, path, env)
+        return LoadedTask(env, train, val, path)
+    raise ValueError(f"no data support for suite {task.suite!r} yet")

@@ -1,4 +1,7 @@
-"""Networks shared by the agents: MLPs, a critic ensemble and the one-step generator policy."""
+"""Networks shared by the agents: MLPs, a critic ensemble and the one-step generator policy.
+
+Every observation-taking network has an optional `encoder` (name from `codrift/encoders.py`), applied
+to the observations first; each network gets its own encoder, as in FQL's pixel setting."""
 
 from __future__ import annotations
 
@@ -7,6 +10,20 @@ from typing import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+
+from codrift.encoders import make_encoder
+
+
+def encode(encoder: str | None, observations: jax.Array, like: jax.Array) -> jax.Array:
+    """Observation features (through the named encoder, if any) broadcast to `like`'s leading shape.
+
+    `like` may carry extra sample axes (B, K, d) for observations (B, ...): each state is encoded
+    once and its features shared by its K samples. Call inside a compact module."""
+    module = make_encoder(encoder)
+    features = observations if module is None else module(observations)
+    while features.ndim < like.ndim:
+        features = features[..., None, :]
+    return jnp.broadcast_to(features, like.shape[:-1] + features.shape[-1:])
 
 
 class MLP(nn.Module):
@@ -34,9 +51,11 @@ class CriticEnsemble(nn.Module):
     hidden_dims: Sequence[int]
     num_critics: int = 2
     layer_norm: bool = True
+    encoder: str | None = None  # one encoder shared by the ensemble's heads
 
     @nn.compact
     def __call__(self, observations: jax.Array, actions: jax.Array) -> jax.Array:
+        observations = encode(self.encoder, observations, actions)
         ensemble = nn.vmap(
             MLP,
             variable_axes={"params": 0},
@@ -55,8 +74,9 @@ class GeneratorPolicy(nn.Module):
     hidden_dims: Sequence[int]
     action_dim: int
     layer_norm: bool = False
+    encoder: str | None = None
 
     @nn.compact
     def __call__(self, observations: jax.Array, noise: jax.Array) -> jax.Array:
-        features = jnp.concatenate([observations, noise], axis=-1)
+        features = jnp.concatenate([encode(self.encoder, observations, noise), noise], axis=-1)
         return jnp.tanh(MLP(self.hidden_dims, self.action_dim, layer_norm=self.layer_norm)(features))

@@ -43,6 +43,7 @@ class CoDriftConfig:
     lam: float = 0.5  # conditional share of the drift; 1 = no marginal field, 0 = no conditional
     repulsion: bool = True  # False drops both repulsive terms (ablation)
     normalize_value: bool = False  # divide grad Q by the batch's mean |Q| (FQL's normalize_q_loss)
+    encoder: str | None = None  # pixel tasks: "impala_small" (codrift/encoders.py), one per network
 
     def __post_init__(self) -> None:
         problems = []
@@ -69,6 +70,7 @@ class CoDriftAgent(flax.struct.PyTreeNode):
     target_critic_params: Any
     config: CoDriftConfig = flax.struct.field(pytree_node=False)
     action_dim: int = flax.struct.field(pytree_node=False)
+    observation_ndim: int = flax.struct.field(pytree_node=False, default=1)  # 3 for images (H, W, C)
 
     @staticmethod
     def alpha_from_fql(fql_alpha: float, action_dim: int) -> float:
@@ -81,12 +83,13 @@ class CoDriftAgent(flax.struct.PyTreeNode):
                config: CoDriftConfig) -> "CoDriftAgent":
         rng, actor_key, critic_key = jax.random.split(jax.random.PRNGKey(seed), 3)
         example_obs, example_act = example_inputs(observation_shape, action_dim)
-        actor_net = GeneratorPolicy(config.actor_hidden_dims, action_dim, config.actor_layer_norm)
-        critic_net = CriticEnsemble(config.critic_hidden_dims, num_critics=2, layer_norm=config.critic_layer_norm)
+        actor_net = GeneratorPolicy(config.actor_hidden_dims, action_dim, config.actor_layer_norm, config.encoder)
+        critic_net = CriticEnsemble(config.critic_hidden_dims, num_critics=2, layer_norm=config.critic_layer_norm,
+                                    encoder=config.encoder)
         actor = make_train_state(actor_net, actor_key, example_obs, example_act, learning_rate=config.learning_rate)
         critic = make_train_state(critic_net, critic_key, example_obs, example_act, learning_rate=config.learning_rate)
         return cls(rng=rng, actor=actor, critic=critic, target_critic_params=critic.params, config=config,
-                   action_dim=action_dim)
+                   action_dim=action_dim, observation_ndim=example_obs.ndim - 1)
 
     def _act(self, actor_params, observations: jax.Array, noise: jax.Array) -> jax.Array:
         return self.actor.apply_fn({"params": actor_params}, observations, noise)
@@ -107,9 +110,7 @@ class CoDriftAgent(flax.struct.PyTreeNode):
         cfg = self.config
         batch_size = batch["observations"].shape[0]
         noise = jax.random.normal(rng, (batch_size, cfg.num_samples, self.action_dim))
-        observations = jnp.broadcast_to(
-            batch["observations"][:, None], (batch_size, cfg.num_samples, batch["observations"].shape[-1])
-        )
+        observations = batch["observations"]  # (B, ...); the networks share each state's features over K
         generated = self._act(actor_params, observations, noise)
         particles = jax.lax.stop_gradient(generated)
 
@@ -159,6 +160,7 @@ class CoDriftAgent(flax.struct.PyTreeNode):
 
     @jax.jit
     def sample_actions(self, observations: jax.Array, rng: jax.Array) -> jax.Array:
-        """One noise draw and one forward pass; `observations` (..., obs_dim) -> (..., action_dim)."""
-        noise = jax.random.normal(rng, observations.shape[:-1] + (self.action_dim,))
+        """One noise draw and one forward pass; `observations` (..., *obs_shape) -> (..., action_dim)."""
+        batch_shape = observations.shape[: observations.ndim - self.observation_ndim]
+        noise = jax.random.normal(rng, batch_shape + (self.action_dim,))
         return jnp.clip(self._act(self.actor.params, observations, noise), -1.0, 1.0)

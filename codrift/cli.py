@@ -119,6 +119,29 @@ def _tasks(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from codrift.sweeps import parse_seeds, sweep_commands
+
+    extra = args.train_args[1:] if args.train_args[:1] == ["--"] else args.train_args
+    commands = sweep_commands(args.suite, args.setting, parse_seeds(args.seeds), args.agent, extra, args.task)
+    print("\n".join(commands))
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from codrift.records import write_json_atomic
+    from codrift.reporting import aggregate, collect_summaries, markdown_table
+
+    rows = aggregate(collect_summaries(args.runs))
+    if not rows:
+        print(f"no finished run with a score below {args.runs}", file=sys.stderr)
+        return 2
+    print(markdown_table(rows))
+    if args.json:
+        write_json_atomic(args.json, rows)
+    return 0
+
+
 def build_parser(agent_name: str = "codrift") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="codrift", description="Compositional drifting policies for offline RL.")
     commands = parser.add_subparsers(dest="command", required=True)
@@ -157,6 +180,21 @@ def build_parser(agent_name: str = "codrift") -> argparse.ArgumentParser:
     tasks.add_argument("--setting", choices=["offline", "offline-to-online"])
     tasks.add_argument("--paper-only", action="store_true", help="hide the tasks we add beyond the paper's")
     tasks.set_defaults(func=_tasks)
+
+    sweep = commands.add_parser("sweep", help="print one `codrift train` command per task and seed (for job arrays)")
+    sweep.add_argument("--suite", choices=["ogbench", "ogbench-pixel", "ogbench-extra", "d4rl-antmaze", "d4rl-adroit"],
+                       help="default: every task of the paper for the setting")
+    sweep.add_argument("--task", action="append", help="only these tasks (repeatable)")
+    sweep.add_argument("--setting", choices=["offline", "offline-to-online"], default="offline")
+    sweep.add_argument("--seeds", default="0-7", help="e.g. 0-7 (default) or 0,1,2")
+    sweep.add_argument("--agent", choices=sorted(AGENTS), default="codrift")
+    sweep.add_argument("train_args", nargs=argparse.REMAINDER, help="after --: flags added to every command")
+    sweep.set_defaults(func=_sweep)
+
+    report = commands.add_parser("report", help="table of finished runs (score mean +- std over seeds)")
+    report.add_argument("runs", help="folder holding run directories (searched recursively)")
+    report.add_argument("--json", help="also write the rows to this JSON file")
+    report.set_defaults(func=_report)
 
     data = commands.add_parser("data", help="datasets")
     data_commands = data.add_subparsers(dest="data_command", required=True)

@@ -82,7 +82,8 @@ def _eval(args: argparse.Namespace) -> int:
 
     agent, step, resolved = load_run(args.run_dir, args.step)
     task = get_task(resolved["train"]["task"], resolved["train"]["setting"])
-    result = evaluate(make_policy(agent, args.seed), make_eval_env(task), args.episodes, seed=args.seed, task=task)
+    result = evaluate(make_policy(agent, args.seed), make_eval_env(task, resolved["train"].get("dataset_dir")),
+                      args.episodes, seed=args.seed, task=task)
     result.update(task=task.name, checkpoint_step=step)
     out = Path(args.run_dir) / f"eval-step{step}-seed{args.seed}.json"
     write_json_atomic(out, result)
@@ -138,7 +139,9 @@ def build_parser(agent_name: str = "codrift") -> argparse.ArgumentParser:
     train.add_argument("--checkpoint-interval", type=int)
     train.add_argument("--output-dir", help="root of run directories (default: runs)")
     train.add_argument("--run-name", help="run directory below --output-dir")
-    train.add_argument("--dataset-dir", help="where datasets are found or stored (default: ~/.ogbench/data)")
+    train.add_argument("--dataset-dir", help="where datasets are found or stored (default: ~/.ogbench/data; "
+                       "D4RL: a Minari datasets folder, default $MINARI_DATASETS_PATH or ~/.minari/datasets, or an "
+                       "original D4RL .hdf5 file)")
     train.add_argument("--dataset-episodes", type=int,
                        help="generate this many oracle episodes locally instead of using the official dataset")
     train.add_argument("--no-progress", action="store_true")

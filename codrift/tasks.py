@@ -85,13 +85,15 @@ _OGBENCH_PIXEL = [
     ("visual-puzzle-4x4-play", 300.0, 500),
 ]
 
-# --- D4RL AntMaze: (D4RL name, Minari id, gymnasium-robotics env, FQL alpha, episode length)
+# --- D4RL AntMaze: (D4RL name, Minari id, gymnasium-robotics env, FQL alpha, episode length). The env ids
+#     are those Minari's generation script collected each dataset in (play: the fixed-goal maze, diverse:
+#     the _Diverse_GR one); evaluation uses Minari's fixed start/goal map (codrift/envs/d4rl_envs.py).
 _D4RL_ANTMAZE = [
     ("antmaze-umaze-v2", "D4RL/antmaze/umaze-v1", "AntMaze_UMaze-v4", 10.0, 700),
     ("antmaze-umaze-diverse-v2", "D4RL/antmaze/umaze-diverse-v1", "AntMaze_UMaze-v4", 10.0, 700),
-    ("antmaze-medium-play-v2", "D4RL/antmaze/medium-play-v1", "AntMaze_Medium_Diverse_GR-v4", 10.0, 1000),
+    ("antmaze-medium-play-v2", "D4RL/antmaze/medium-play-v1", "AntMaze_Medium-v4", 10.0, 1000),
     ("antmaze-medium-diverse-v2", "D4RL/antmaze/medium-diverse-v1", "AntMaze_Medium_Diverse_GR-v4", 10.0, 1000),
-    ("antmaze-large-play-v2", "D4RL/antmaze/large-play-v1", "AntMaze_Large_Diverse_GR-v4", 3.0, 1000),
+    ("antmaze-large-play-v2", "D4RL/antmaze/large-play-v1", "AntMaze_Large-v4", 3.0, 1000),
     ("antmaze-large-diverse-v2", "D4RL/antmaze/large-diverse-v1", "AntMaze_Large_Diverse_GR-v4", 3.0, 1000),
 ]
 

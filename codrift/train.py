@@ -116,7 +116,7 @@ def train(config: TrainConfig) -> Path:
     task = get_task(config.task, config.setting)
     config = config.resolve(task)
     agent_cls = get_agent(config.agent_name)
-    env = make_eval_env(task)
+    env = make_eval_env(task, config.dataset_dir)
     # Resolved before any dataset is generated or downloaded, so bad agent options fail at once.
     agent_config = resolve_agent_config(agent_cls, task, env.action_space.shape[-1], config.agent)
     loaded = load_benchmark(task, config.dataset_dir, config.dataset_episodes, config.dataset_seed, env)

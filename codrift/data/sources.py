@@ -20,12 +20,17 @@ class LoadedTask:
     dataset_path: Path
 
 
-def make_eval_env(task: TaskSpec):
-    """The environment a task is evaluated in (no dataset, no network)."""
+def make_eval_env(task: TaskSpec, dataset_dir: str | os.PathLike | None = None):
+    """The environment a task is evaluated in (no dataset, no network). For D4RL, `dataset_dir`
+    pointing at an original D4RL file selects the original environment."""
     if task.suite.startswith("ogbench"):
         from codrift.data.ogbench_data import make_env, parse_task
 
         return make_env(parse_task(task.name))
+    if task.suite.startswith("d4rl"):
+        from codrift.data.d4rl_data import make_env
+
+        return make_env(task, dataset_dir)
     raise ValueError(f"no environment support for suite {task.suite!r} yet")
 
 
@@ -38,5 +43,13 @@ def load_benchmark(task: TaskSpec, dataset_dir: str | os.PathLike | None = None,
         og_task = parse_task(task.name)
         path = ensure_dataset(og_task.dataset, dataset_dir, dataset_episodes, dataset_seed)
         env, train, val = load_task(og_task, path, env)
+        return LoadedTask(env, train, val, path)
+    if task.suite.startswith("d4rl"):
+        from codrift.data.d4rl_data import load_d4rl
+
+        if dataset_episodes is not None:
+            raise ValueError(f"{task.name}: --dataset-episodes generates OGBench data; D4RL tasks read a Minari "
+                             "dataset or an original D4RL file (see --dataset-dir)")
+        env, train, val, path = load_d4rl(task, dataset_dir, env)
         return LoadedTask(env, train, val, path)
     raise ValueError(f"no data support for suite {task.suite!r} yet")

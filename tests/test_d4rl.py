@@ -320,3 +320,41 @@ def test_antmaze_data_from_another_maze_is_refused(tmp_path, monkeypatch):
     _collect(get_task(ANTMAZE).dataset, medium, 2, lambda ep, t, rng: rng.uniform(-1, 1, 8).astype(np.float32))
     with pytest.raises(DatasetFileError, match="walls differ"):
         load_d4rl(get_task(ANTMAZE), tmp_path)
+
+
+class _OldGymPen:
+    """The gym < 0.26 API that `d4rl` environments have (seed(), reset() -> obs, 4-tuple step with
+    TimeLimit.truncated), over the real pen env, to check the adapter used for the original envs."""
+
+    def __init__(self, limit):
+        self.env = gymnasium.make("AdroitHandPen-v1", max_episode_steps=limit)
+        self.observation_space, self.action_space, self._seed = self.env.observation_space, self.env.action_space, None
+
+    def seed(self, seed):
+        self._seed = seed
+
+    def reset(self):
+        observation, _ = self.env.reset(seed=self._seed)
+        return observation
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        info = {"goal_achieved": bool(info["success"]), **({"TimeLimit.truncated": True} if truncated else {})}
+        return observation, reward, terminated or truncated, info
+
+
+def test_legacy_gym_adapter_gives_gymnasium_api():
+    from codrift.envs.d4rl_envs import LegacyGymEnv
+    from codrift.evaluation import evaluate
+
+    env = LegacyGymEnv(_OldGymPen(limit=5), antmaze=False)
+    assert isinstance(env.action_space, gymnasium.spaces.Box) and env.observation_space.shape == (45,)
+    first, info = env.reset(seed=3)
+    again, _ = env.reset(seed=3)
+    np.testing.assert_array_equal(first, again)
+    assert first.dtype == np.float32 and info == {"success": False}
+    for t in range(5):
+        _, reward, terminated, truncated, info = env.step(np.zeros(24, np.float32))
+    assert truncated and not terminated and info["success"] is False and isinstance(reward, float)
+    result = evaluate(lambda o, s: np.zeros(24, np.float32), env, 2, task=get_task(PEN))
+    assert result["episode_length"] == 5 and "normalized_return" in result

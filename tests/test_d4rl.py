@@ -258,7 +258,6 @@ def test_original_d4rl_file_shifts_within_episodes(tmp_path):
 
 
 def test_original_file_evaluates_only_with_d4rl(tmp_path):
-    pytest.importorskip("h5py")
     try:
         import d4rl  # noqa: F401
         pytest.skip("d4rl is installed here")
@@ -305,6 +304,10 @@ def test_missing_minari_dataset_says_where_and_how(tmp_path, monkeypatch, capsys
     assert "D4RL/pen/human-v2" in text and str(tmp_path) in text and "minari download D4RL/pen/human-v2" in text
     assert main(["train", "--task", PEN, "--dataset-dir", str(tmp_path), "--output-dir", str(tmp_path)]) == 2
     assert "minari download" in capsys.readouterr().err
+    other_file = tmp_path / "pen.npz"
+    other_file.write_bytes(b"")
+    with pytest.raises(ValueError, match="is a file"):
+        load_d4rl(get_task(PEN), other_file)
 
 
 def test_missing_optional_dependency_names_the_extra(monkeypatch, tmp_path):

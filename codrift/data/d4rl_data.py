@@ -36,6 +36,7 @@ from codrift.envs.d4rl_envs import (
     maze_size,
     require_modules,
 )
+from codrift.tasks import TaskSpec
 
 VAL_FRACTION = 0.05
 D4RL_KEYS = ("observations", "actions", "rewards", "terminals", "timeouts")
@@ -46,11 +47,15 @@ def minari_root(dataset_dir: str | os.PathLike | None = None) -> Path:
     """The Minari datasets folder: `dataset_dir`, else Minari's default (`$MINARI_DATASETS_PATH`
     or `~/.minari/datasets`)."""
     if dataset_dir is not None:
-        return Path(dataset_dir).expanduser()
+        root = Path(dataset_dir).expanduser()
+        if root.is_file():
+            raise ValueError(f"{root} is a file; for a D4RL task --dataset-dir is a Minari datasets folder or an "
+                             "original D4RL .hdf5 file")
+        return root
     return Path(os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")).expanduser()
 
 
-def original_file(task, dataset_dir: str | os.PathLike | None) -> Path | None:
+def original_file(task: TaskSpec, dataset_dir: str | os.PathLike | None) -> Path | None:
     """The original D4RL file `dataset_dir` selects: the file itself, or `<d4rl_name>.hdf5` inside it."""
     if dataset_dir is None:
         return None
@@ -63,7 +68,7 @@ def original_file(task, dataset_dir: str | os.PathLike | None) -> Path | None:
     return candidate if candidate.is_file() else None
 
 
-def make_env(task, dataset_dir: str | os.PathLike | None = None):
+def make_env(task: TaskSpec, dataset_dir: str | os.PathLike | None = None):
     """The evaluation env: original D4RL for an original file, gymnasium-robotics otherwise."""
     if original_file(task, dataset_dir) is not None:
         return make_original_env(task)
@@ -132,7 +137,7 @@ def _walls(maze_map) -> list[list[bool]]:
     return [[cell == 1 for cell in row] for row in maze_map]
 
 
-def check_maze(task, dataset) -> None:
+def check_maze(task: TaskSpec, dataset) -> None:
     """Refuse a Minari AntMaze dataset collected in another maze than the one we evaluate in."""
     spec = dataset.spec.env_spec
     maze = None if spec is None else spec.kwargs.get("maze_map")
@@ -144,7 +149,7 @@ def check_maze(task, dataset) -> None:
         )
 
 
-def read_minari_episodes(task, dataset) -> list[dict[str, np.ndarray]]:
+def read_minari_episodes(task: TaskSpec, dataset) -> list[dict[str, np.ndarray]]:
     """Episodes as flat arrays: observations (T+1 rows), actions, rewards, terminals (T rows)."""
     episodes = []
     for episode in dataset.iterate_episodes():
@@ -165,7 +170,8 @@ def read_minari_episodes(task, dataset) -> list[dict[str, np.ndarray]]:
             # masks come from those terminals. Goal steps are therefore the terminals here too.
             terminals = terminals | (rewards > 0)
         episodes.append({"observations": np.asarray(observations, np.float32),
-                         "actions": np.asarray(episode.actions, np.float32), "rewards": rewards, "terminals": terminals})
+                         "actions": np.asarray(episode.actions, np.float32),
+                         "rewards": rewards, "terminals": terminals})
     return episodes
 
 
@@ -196,7 +202,8 @@ def read_d4rl_file(path: str | os.PathLike) -> list[dict[str, np.ndarray]]:
         raise DatasetFileError(f"D4RL file {path} is truncated or not an hdf5 file ({error})") from error
 
     n = len(arrays["observations"])
-    expected_ndim = {"observations": 2, "actions": 2, "rewards": 1, "terminals": 1, "timeouts": 1, "next_observations": 2}
+    expected_ndim = {"observations": 2, "actions": 2, "next_observations": 2,
+                     "rewards": 1, "terminals": 1, "timeouts": 1}
     for key, value in arrays.items():
         if value.ndim != expected_ndim[key] or len(value) != n:
             raise DatasetFileError(
@@ -243,7 +250,7 @@ def split_episodes(episodes: list, source: str) -> tuple[list, list]:
     return episodes[:-num_val], episodes[-num_val:]
 
 
-def to_dataset(task, episodes: list[dict[str, np.ndarray]], source: str) -> Dataset:
+def to_dataset(task: TaskSpec, episodes: list[dict[str, np.ndarray]], source: str) -> Dataset:
     """Transitions with FQL's D4RL labels from episodes (observations with one more row than
     actions, or explicit next_observations)."""
     parts: dict[str, list[np.ndarray]] = {k: [] for k in Dataset.KEYS}
@@ -263,7 +270,7 @@ def to_dataset(task, episodes: list[dict[str, np.ndarray]], source: str) -> Data
     return Dataset.from_arrays(arrays, source=source)
 
 
-def _check_dims(task, env, data: Dataset, source: str) -> None:
+def _check_dims(task: TaskSpec, env, data: Dataset, source: str) -> None:
     env_dim, action_dim = env.observation_space.shape[-1], env.action_space.shape[-1]
     if data.observation_dim != env_dim or data.action_dim != action_dim:
         raise DatasetFileError(
@@ -272,7 +279,8 @@ def _check_dims(task, env, data: Dataset, source: str) -> None:
         )
 
 
-def load_d4rl(task, dataset_dir: str | os.PathLike | None = None, env=None) -> tuple[object, Dataset, Dataset, Path]:
+def load_d4rl(task: TaskSpec, dataset_dir: str | os.PathLike | None = None,
+              env=None) -> tuple[object, Dataset, Dataset, Path]:
     """(env, train, val, dataset path) of a D4RL registry row (`TaskSpec`)."""
     path = original_file(task, dataset_dir)
     if path is not None:

@@ -18,7 +18,10 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium
 import numpy as np
+
+from codrift.tasks import TaskSpec
 
 # Fixed reset (r) and goal (g) cells of the evaluation mazes. Medium and large are the `EVAL_ENV_MAPS`
 # of Minari's D4RL AntMaze generation script (Farama-Foundation/minari-dataset-generation-scripts,
@@ -53,7 +56,6 @@ ANTMAZE_EVAL_MAPS: dict[str, list[list[Any]]] = {
 }
 ANTMAZE_OBSERVATION_DIM = 29
 PEN_DROP_HEIGHT = 0.075  # D4RL's pen ends the episode when the pen falls below this height
-D4RL_ANT_GOAL_RADIUS = 0.5  # original D4RL AntMaze: sparse reward 1 within this distance of the goal
 
 
 class MissingDependencyError(ImportError, ValueError):
@@ -90,53 +92,49 @@ def maze_size(task_name: str) -> str:
     raise ValueError(f"{task_name!r} names no AntMaze size ({', '.join(ANTMAZE_EVAL_MAPS)})")
 
 
-def _wrappers():
-    import gymnasium
+class AntMazeD4RLObservation(gymnasium.ObservationWrapper):
+    """gymnasium-robotics' dict observation flattened to D4RL's 29-dim layout."""
 
-    class AntMazeD4RLObservation(gymnasium.ObservationWrapper):
-        """gymnasium-robotics' dict observation flattened to D4RL's 29-dim layout."""
+    def __init__(self, env):
+        super().__init__(env)
+        self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (ANTMAZE_OBSERVATION_DIM,), np.float32)
 
-        def __init__(self, env):
-            super().__init__(env)
-            self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (ANTMAZE_OBSERVATION_DIM,), np.float32)
+    def observation(self, observation):
+        return antmaze_flat_observation(observation)
 
-        def observation(self, observation):
-            return antmaze_flat_observation(observation)
 
-    class AdroitD4RLReward(gymnasium.Wrapper):
-        """D4RL's dense Adroit reward and pen termination on gymnasium-robotics' Adroit v1 envs.
+class AdroitD4RLReward(gymnasium.Wrapper):
+    """D4RL's dense Adroit reward and pen termination on gymnasium-robotics' Adroit v1 envs.
 
-        gymnasium-robotics >= 1.2.1 registers door, hammer and relocate v1 with `+0.1 * |palm - object|`
-        where D4RL (and gymnasium-robotics 1.2.0) has `-0.1 * |palm - object|`; the fix is planned as
-        AdroitHand*-v2 (Gymnasium-Robotics pull request #220). Subtracting `0.2 * |palm - object|`
-        restores D4RL's reward, so returns are comparable with D4RL's reference scores.
-        """
+    gymnasium-robotics >= 1.2.1 registers door, hammer and relocate v1 with `+0.1 * |palm - object|`
+    where D4RL (and gymnasium-robotics 1.2.0) has `-0.1 * |palm - object|`; the fix is planned as
+    AdroitHand*-v2 (Gymnasium-Robotics pull request #220). Subtracting `0.2 * |palm - object|`
+    restores D4RL's reward, so returns are comparable with D4RL's reference scores.
+    """
 
-        def __init__(self, env, correct_hand_term: bool, terminate_on_drop: bool):
-            super().__init__(env)
-            self.correct_hand_term = correct_hand_term
-            self.terminate_on_drop = terminate_on_drop
+    def __init__(self, env, correct_hand_term: bool, terminate_on_drop: bool):
+        super().__init__(env)
+        self.correct_hand_term = correct_hand_term
+        self.terminate_on_drop = terminate_on_drop
 
-        def _hand_to_object_distance(self) -> float:
+    def _hand_to_object_distance(self) -> float:
+        inner = self.env.unwrapped
+        if hasattr(inner, "handle_site_id"):  # door: palm to the door handle
+            target = inner.data.site_xpos[inner.handle_site_id]
+            palm = inner.data.site_xpos[inner.grasp_site_id]
+        else:  # hammer, relocate: palm to the object body
+            target = inner.data.xpos[inner.obj_body_id]
+            palm = inner.data.site_xpos[inner.S_grasp_site_id]
+        return float(np.linalg.norm(palm.ravel() - target.ravel()))
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        if self.correct_hand_term:
+            reward = float(reward) - 0.2 * self._hand_to_object_distance()
+        if self.terminate_on_drop:
             inner = self.env.unwrapped
-            if hasattr(inner, "handle_site_id"):  # door: palm to the door handle
-                target = inner.data.site_xpos[inner.handle_site_id]
-                palm = inner.data.site_xpos[inner.grasp_site_id]
-            else:  # hammer, relocate: palm to the object body
-                target = inner.data.xpos[inner.obj_body_id]
-                palm = inner.data.site_xpos[inner.S_grasp_site_id]
-            return float(np.linalg.norm(palm.ravel() - target.ravel()))
-
-        def step(self, action):
-            observation, reward, terminated, truncated, info = self.env.step(action)
-            if self.correct_hand_term:
-                reward = float(reward) - 0.2 * self._hand_to_object_distance()
-            if self.terminate_on_drop:
-                inner = self.env.unwrapped
-                terminated = terminated or bool(inner.data.xpos[inner.obj_body_id][2] < PEN_DROP_HEIGHT)
-            return observation, reward, terminated, truncated, info
-
-    return AntMazeD4RLObservation, AdroitD4RLReward
+            terminated = terminated or bool(inner.data.xpos[inner.obj_body_id][2] < PEN_DROP_HEIGHT)
+        return observation, reward, terminated, truncated, info
 
 
 def adroit_reward_needs_fix(env_id: str) -> bool:
@@ -148,27 +146,24 @@ def adroit_reward_needs_fix(env_id: str) -> bool:
     return affected and env_id.endswith("-v1") and Version(gymnasium_robotics.__version__) >= Version("1.2.1")
 
 
-def make_gymnasium_robotics_env(task):
+def make_gymnasium_robotics_env(task: TaskSpec):
     """The gymnasium-robotics evaluation env of a D4RL registry row (`TaskSpec`), made D4RL-like."""
-    import gymnasium
-
     require_modules(f"the {task.name} environment", ("gymnasium_robotics",))
     import gymnasium_robotics
 
     gymnasium.register_envs(gymnasium_robotics)
-    antmaze_wrapper, adroit_wrapper = _wrappers()
     if task.suite == "d4rl-antmaze":
         env = gymnasium.make(task.env_id, maze_map=ANTMAZE_EVAL_MAPS[maze_size(task.name)], continuing_task=False,
                              reset_target=False, max_episode_steps=task.episode_length)
-        return antmaze_wrapper(env)
+        return AntMazeD4RLObservation(env)
     if task.suite == "d4rl-adroit":
         env = gymnasium.make(task.env_id, max_episode_steps=task.episode_length)
-        return adroit_wrapper(env, correct_hand_term=adroit_reward_needs_fix(task.env_id),
+        return AdroitD4RLReward(env, correct_hand_term=adroit_reward_needs_fix(task.env_id),
                               terminate_on_drop=task.env_id.startswith("AdroitHandPen"))
     raise ValueError(f"{task.name} is not a D4RL task (suite {task.suite!r})")
 
 
-def make_original_env(task):
+def make_original_env(task: TaskSpec):
     """The original D4RL environment of `task` (needs the `d4rl` package), with gymnasium's API."""
     try:
         import d4rl  # noqa: F401  (registers the environments with gym)
@@ -188,8 +183,6 @@ class LegacyGymEnv:
     AntMaze's sparse reward (the eval env ends the episode at the goal) or Adroit's `goal_achieved`."""
 
     def __init__(self, env, antmaze: bool):
-        import gymnasium
-
         self.env, self.antmaze = env, antmaze
         self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, env.observation_space.shape, np.float32)
         space = env.action_space

@@ -361,3 +361,11 @@ def test_legacy_gym_adapter_gives_gymnasium_api():
     assert truncated and not terminated and info["success"] is False and isinstance(reward, float)
     result = evaluate(lambda o, s: np.zeros(24, np.float32), env, 2, task=get_task(PEN))
     assert result["episode_length"] == 5 and "normalized_return" in result
+
+
+def test_minari_data_of_another_env_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    pen = gymnasium.make("AdroitHandPen-v1", max_episode_steps=5)
+    _collect(get_task("door-human-v1").dataset, pen, 2, lambda ep, t, rng: rng.uniform(-1, 1, 24).astype(np.float32))
+    with pytest.raises(DatasetFileError, match="dimension 45 and actions of 24.*39 and 28"):
+        load_d4rl(get_task("door-human-v1"), tmp_path)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from codrift.agents import AGENTS, get_agent
 from codrift.config import DEMO_CONFIG, TrainConfig
+from codrift.pixels import RenderingError
 
 
 def _agent_option_type(config_cls: type, field: dataclasses.Field):
@@ -92,12 +93,23 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from codrift.data.generate import generate_dataset
-    from codrift.data.ogbench_data import default_dataset_dir
+    from codrift.data.generate import generate_dataset, generation_record_path
+    from codrift.data.ogbench_data import default_dataset_dir, generated_dataset_dir
 
-    out = args.out if args.out is not None else default_dataset_dir()
-    path = generate_dataset(args.dataset, out, num_episodes=args.episodes, seed=args.seed)
+    out = args.out
+    if out is None and args.policy == "random":
+        # Placeholder data never goes where official files live; this is where --dataset-episodes finds it.
+        out = generated_dataset_dir(default_dataset_dir(), args.dataset, args.episodes, args.seed, placeholder=True)
+    elif out is None:
+        out = default_dataset_dir()
+    path = generate_dataset(args.dataset, out, num_episodes=args.episodes, seed=args.seed,
+                            episode_steps=args.episode_steps, policy=args.policy)
+    record = json.loads(generation_record_path(path).read_text())
     print(f"wrote {path} and {path.with_name(path.stem + '-val.npz')}")
+    print(f"{record['env_steps']} env steps in {record['seconds']:.1f} s ({record['env_steps_per_s']:.1f} steps/s), "
+          f"policy: {record['policy']}")
+    if not record["benchmark_data"]:
+        print(f"NOTE: {record['source']}")
     return 0
 
 
@@ -160,11 +172,19 @@ def build_parser(agent_name: str = "codrift") -> argparse.ArgumentParser:
 
     data = commands.add_parser("data", help="datasets")
     data_commands = data.add_subparsers(dest="data_command", required=True)
-    gen = data_commands.add_parser("generate", help="generate an OGBench manipulation dataset with the oracles")
-    gen.add_argument("dataset", help="e.g. cube-single-play-v0, puzzle-3x3-noisy-v0")
+    gen = data_commands.add_parser(
+        "generate", help="generate an OGBench dataset locally: manipulation (state or visual-) with the oracles, "
+                         "pointmaze navigate with the subgoal oracle")
+    gen.add_argument("dataset", help="e.g. cube-single-play-v0, puzzle-3x3-noisy-v0, visual-cube-single-play-v0, "
+                                     "pointmaze-large-navigate-v0")
     gen.add_argument("--episodes", type=int, default=1000, help="training episodes (official: 1000)")
+    gen.add_argument("--episode-steps", type=int, default=1001, help="steps per episode (official: 1001)")
     gen.add_argument("--seed", type=int, default=0)
-    gen.add_argument("--out", help="output folder (default: ~/.ogbench/data)")
+    gen.add_argument("--policy", choices=["oracle", "random"],
+                     help="navigate datasets: oracle (pointmaze; default) or random (placeholder files for pipeline "
+                          "tests of antmaze/humanoidmaze/antsoccer, marked as NOT benchmark data)")
+    gen.add_argument("--out", help="output folder (default: ~/.ogbench/data; random-policy placeholders: the "
+                                   "generated/ folder that --dataset-episodes reads)")
     gen.set_defaults(func=_generate)
     return parser
 
@@ -174,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser(_selected_agent(argv)).parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, FloatingPointError) as error:
+    except (ValueError, FileNotFoundError, FloatingPointError, RenderingError) as error:
         print(f"codrift: error: {error}", file=sys.stderr)
         return 2
 

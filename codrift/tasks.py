@@ -209,6 +209,8 @@ def task_overrides(task: TaskSpec, config_cls: type, agent_cls: type, action_dim
     alpha_from_fql = getattr(agent_cls, "alpha_from_fql", None)
     if alpha_from_fql is not None:
         values["alpha"] = alpha_from_fql(task.fql_alpha, action_dim)
+    if task.visual:
+        values["encoder"] = "impala_small"  # FQL's pixel setting: one IMPALA-small encoder per network
     return {k: v for k, v in values.items() if k in known}
 
 

@@ -12,7 +12,7 @@ import dataclasses
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -21,9 +21,10 @@ import numpy as np
 from codrift.agents import get_agent
 from codrift.checkpoints import latest_step, restore_checkpoint, save_checkpoint
 from codrift.config import TrainConfig
-from codrift.data.dataset import Dataset
+from codrift.data.dataset import Dataset, gather_transitions
 from codrift.data.sources import load_benchmark, make_eval_env
 from codrift.evaluation import evaluate, task_score
+from codrift.pixels import make_random_crop
 from codrift.records import MetricsLog, read_jsonl, write_json_atomic
 from codrift.tasks import TaskSpec, get_task, resolve_agent_config
 
@@ -42,8 +43,11 @@ def _chunk_length(config: TrainConfig) -> int:
     return length
 
 
-def make_update_chunk(batch_size: int, length: int):
-    """jit(agent, data, key) -> (agent, mean metrics) running `length` updates on uniform batches."""
+def make_update_chunk(batch_size: int, length: int, frame_stack: int = 1, augment: Callable | None = None):
+    """jit(agent, data, key) -> (agent, mean metrics) running `length` updates on uniform batches.
+
+    `frame_stack` > 1 stacks frames as each batch is drawn (`data` then holds `episode_starts`);
+    `augment(batch, key) -> batch` (pixel tasks: `codrift.pixels.make_random_crop`) runs on each batch."""
 
     @jax.jit
     def chunk(agent, data: dict[str, jax.Array], key: jax.Array):
@@ -51,7 +55,10 @@ def make_update_chunk(batch_size: int, length: int):
 
         def body(agent, step_key):
             idx = jax.random.randint(step_key, (batch_size,), 0, size)
-            return agent.update({k: v[idx] for k, v in data.items()})
+            batch = gather_transitions(data, idx, frame_stack)
+            if augment is not None:
+                batch = augment(batch, jax.random.fold_in(step_key, 1))
+            return agent.update(batch)
 
         agent, infos = jax.lax.scan(body, agent, jax.random.split(key, length))
         return agent, jax.tree_util.tree_map(jnp.mean, infos)
@@ -81,7 +88,7 @@ def resolved_config(config: TrainConfig, task: TaskSpec, agent, dataset_path: Pa
         "dataset_path": str(dataset_path),
         "dataset_transitions": len(data),
         "observation_dim": data.observation_dim,
-        "observation_shape": list(data.arrays["observations"].shape[1:]),
+        "observation_shape": list(data.observation_shape),
         "action_dim": data.action_dim,
         "versions": {"jax": jax.__version__, "flax": flax.__version__, "ogbench": getattr(ogbench, "__version__", "?")},
     }
@@ -121,8 +128,7 @@ def train(config: TrainConfig) -> Path:
     agent_config = resolve_agent_config(agent_cls, task, env.action_space.shape[-1], config.agent)
     loaded = load_benchmark(task, config.dataset_dir, config.dataset_episodes, config.dataset_seed, env)
     env, train_data, val_data, dataset_path = loaded.env, loaded.train, loaded.val, loaded.dataset_path
-    observation_shape = tuple(train_data.arrays["observations"].shape[1:])
-    agent = agent_cls.create(config.seed, observation_shape, train_data.action_dim, agent_config)
+    agent = agent_cls.create(config.seed, train_data.observation_shape, train_data.action_dim, agent_config)
     run_dir = run_dir_of(config)
     run_dir.mkdir(parents=True, exist_ok=True)
     resolved = resolved_config(config, task, agent, dataset_path, train_data)
@@ -142,7 +148,9 @@ def train(config: TrainConfig) -> Path:
     key = jax.random.fold_in(jax.random.PRNGKey(config.seed), start)
     compile_start = time.time()
     # Compiled ahead of the loop so that steps/s measures training, not XLA compilation.
-    chunk = make_update_chunk(agent.config.batch_size, length).lower(agent, data, key).compile()
+    augment = make_random_crop() if task.visual else None
+    chunk = make_update_chunk(agent.config.batch_size, length, train_data.frame_stack, augment)
+    chunk = chunk.lower(agent, data, key).compile()
     compile_time = time.time() - compile_start
     wall_start, trained_time, step = time.time(), 0.0, start
     postfix: dict[str, str] = {}

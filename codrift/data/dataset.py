@@ -1,27 +1,67 @@
-"""Transition datasets held as flat arrays, checked once, sampled uniformly."""
+"""Transition datasets held as flat arrays, checked once, sampled uniformly.
+
+Pixel datasets keep single frames plus each row's `episode_starts` and stack frames when a batch is
+drawn (`gather_transitions`, also used inside the jitted update chunk), so the stacked copy of the
+data never exists in memory."""
 
 from __future__ import annotations
 
 import dataclasses
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+
+def episode_starts(terminals: np.ndarray) -> np.ndarray:
+    """For each row, the row where its trajectory begins; `terminals` is 1 on each trajectory's last row."""
+    terminals = np.asarray(terminals) > 0
+    rows = np.arange(len(terminals))
+    is_start = np.concatenate([[True], terminals[:-1]])
+    return np.maximum.accumulate(np.where(is_start, rows, 0)).astype(np.int32)
+
+
+def gather_transitions(data: dict, idx, frame_stack: int = 1) -> dict:
+    """The transitions at rows `idx` (numpy or jax arrays, also under jit).
+
+    With `frame_stack` > 1 observations are the frames of rows idx-(n-1) .. idx on the channel axis,
+    rows before the trajectory's start replaced by its first frame; next observations are the same
+    stack one step later, so the next observation of row t equals the observation of row t + 1."""
+    keys = Dataset.KEYS
+    if frame_stack == 1:
+        return {k: data[k][idx] for k in keys}
+    xp = jnp if isinstance(data["observations"], jax.Array) else np
+    starts = data["episode_starts"][idx]
+    rows = [xp.maximum(idx - lag, starts) for lag in range(frame_stack - 1, -1, -1)]
+    frames = [data["observations"][r] for r in rows]
+    batch = {k: data[k][idx] for k in keys if k not in ("observations", "next_observations")}
+    batch["observations"] = xp.concatenate(frames, axis=-1)
+    batch["next_observations"] = xp.concatenate(frames[1:] + [data["next_observations"][idx]], axis=-1)
+    return batch
 
 
 @dataclasses.dataclass(frozen=True)
 class Dataset:
-    """Arrays with one row per transition: observations, actions, rewards, masks, next_observations."""
+    """Arrays with one row per transition: observations, actions, rewards, masks, next_observations
+    (and `episode_starts` where frames are stacked at sampling time)."""
 
     KEYS = ("observations", "actions", "rewards", "masks", "next_observations")
 
     arrays: dict[str, np.ndarray]
+    frame_stack: int = 1
 
     @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray], source: str = "dataset") -> "Dataset":
+    def from_arrays(cls, arrays: dict[str, np.ndarray], source: str = "dataset", frame_stack: int = 1) -> "Dataset":
         missing = [k for k in cls.KEYS if k not in arrays]
         if missing:
             raise ValueError(f"{source}: missing {missing}; a transition dataset needs {list(cls.KEYS)}")
+        if frame_stack < 1:
+            raise ValueError(f"{source}: frame_stack must be >= 1, got {frame_stack}")
+        keys = cls.KEYS + (("episode_starts",) if frame_stack > 1 else ())
+        if frame_stack > 1 and "episode_starts" not in arrays:
+            raise ValueError(f"{source}: stacking frames needs 'episode_starts' (see `episode_starts(terminals)`)")
         n = len(arrays["observations"])
-        for key in cls.KEYS:
+        for key in keys:
             value = arrays[key]
             if len(value) != n:
                 raise ValueError(f"{source}: '{key}' has {len(value)} rows, 'observations' has {n}")
@@ -34,14 +74,20 @@ class Dataset:
             raise ValueError(f"{source}: observations and next_observations differ in shape")
         if n == 0:
             raise ValueError(f"{source}: no transitions")
-        return cls({k: np.asarray(arrays[k]) for k in cls.KEYS})
+        return cls({k: np.asarray(arrays[k]) for k in keys}, frame_stack)
 
     def __len__(self) -> int:
         return len(self.arrays["observations"])
 
     @property
+    def observation_shape(self) -> tuple[int, ...]:
+        """The shape of one (stacked) observation as the agent sees it."""
+        shape = self.arrays["observations"].shape[1:]
+        return (*shape[:-1], shape[-1] * self.frame_stack)
+
+    @property
     def observation_dim(self) -> int:
-        return int(self.arrays["observations"].shape[-1])
+        return int(self.observation_shape[-1])
 
     @property
     def action_dim(self) -> int:
@@ -49,4 +95,4 @@ class Dataset:
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         idx = rng.integers(0, len(self), size=batch_size)
-        return {k: v[idx] for k, v in self.arrays.items()}
+        return gather_transitions(self.arrays, idx, self.frame_stack)

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 REQUIRED_KEYS = ("observations", "actions", "terminals", "qpos", "qvel")
+METADATA_PREFIX = "codrift_"  # keys codrift adds to files it writes; OGBench's loader ignores them
 
 
 class DatasetFileError(ValueError):
@@ -52,6 +53,8 @@ def validate_ogbench_file(path: str | os.PathLike, regenerate_hint: str = "") ->
     except (zipfile.BadZipFile, EOFError, OSError, ValueError) as error:
         raise DatasetFileError(f"dataset file {path} is truncated or not an .npz archive ({error}).{hint}") from error
 
+    # Metadata entries (e.g. codrift's placeholder marker, a 0-d string) are not per-row data.
+    arrays = {k: v for k, v in arrays.items() if not k.startswith(METADATA_PREFIX)}
     n = len(arrays["observations"])
     if n == 0:
         raise DatasetFileError(f"dataset file {path} holds no transitions.{hint}")

@@ -12,12 +12,14 @@ as many episodes, trajectories concatenated, `terminals` true on each trajectory
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from codrift.data.files import save_npz_atomic
+from codrift.records import write_json_atomic
 
 EPISODE_STEPS = 1001
 PLAN_NOISE = 0.1
@@ -26,15 +28,18 @@ MARKOV_MIN_NORM = 0.4
 NOISY_MAX_XI = 0.1
 NOISY_DIM_SCALE = np.array([1.0, 1.0, 1.0, 3.0, 10.0])
 MANIPULATION_PREFIXES = ("cube-", "scene", "puzzle-")
+GENERATION_RECORD = "generation.json"  # written beside locally generated files: how they were made
 
 
 def parse_manipulation_dataset(dataset_name: str) -> tuple[str, str]:
-    """`cube-single-play-v0` -> (`cube-single-v0`, `play`); raises for anything we cannot generate."""
+    """`cube-single-play-v0` -> (`cube-single-v0`, `play`), `visual-scene-noisy-v0` -> (`visual-scene-v0`,
+    `noisy`); raises for anything the manipulation oracles cannot generate."""
     parts = dataset_name.split("-")
-    if dataset_name.startswith("visual-") or not dataset_name.startswith(MANIPULATION_PREFIXES):
+    if not dataset_name.removeprefix("visual-").startswith(MANIPULATION_PREFIXES):
         raise ValueError(
-            f"cannot generate dataset {dataset_name!r} locally: only state-based cube, scene and puzzle "
-            "datasets have scripted oracles; locomotion datasets need OGBench's trained experts "
+            f"cannot generate dataset {dataset_name!r} with the manipulation oracles: only cube, scene and puzzle "
+            "datasets (state or visual-) have them; pointmaze navigate data has its own oracle "
+            "(codrift.data.navigate), other locomotion datasets need OGBench's trained experts "
             "(download them with `ogbench.download_datasets` on a machine with network access)"
         )
     if len(parts) < 3 or parts[-1] != "v0" or parts[-2] not in ("play", "noisy"):
@@ -66,6 +71,7 @@ def _make_oracles(env, env_name: str, dataset_type: str) -> dict:
         cube, button = CubeMarkovOracle(**markov), ButtonMarkovOracle(**markov)
         drawer, window = DrawerMarkovOracle(**markov), WindowMarkovOracle(**markov)
         puzzle_button = ButtonMarkovOracle(gripper_always_closed=True, **markov)
+    env_name = env_name.removeprefix("visual-")
     if env_name.startswith("cube-"):
         return {"cube": cube}
     if env_name.startswith("scene"):
@@ -90,10 +96,25 @@ def _healthy(env_name: str, qpos: np.ndarray) -> bool:
     (finite state, the cube never below the table) is our own stand-in for it."""
     if not np.all(np.isfinite(qpos)):
         return False
-    if env_name.startswith("scene"):
+    if env_name.removeprefix("visual-").startswith("scene"):
         cube_z = qpos[:, 14 + 2]
         return bool(np.all(cube_z > -0.05))
     return True
+
+
+def make_collection_env(dataset_name: str, episode_steps: int = EPISODE_STEPS):
+    """The environment OGBench collects a manipulation dataset in (data-collection mode, no goal
+    termination); visual datasets render 64x64 frames, so they need a working MUJOCO_GL backend."""
+    import gymnasium
+    import ogbench  # noqa: F401  (registers the environments)
+
+    from codrift.pixels import check_rendering
+
+    env_name, _ = parse_manipulation_dataset(dataset_name)
+    env = gymnasium.make(env_name, terminate_at_goal=False, mode="data_collection", max_episode_steps=episode_steps)
+    if env_name.startswith("visual-"):
+        check_rendering(env)
+    return env
 
 
 def generate_episodes(
@@ -102,17 +123,17 @@ def generate_episodes(
     seed: int = 0,
     episode_steps: int = EPISODE_STEPS,
     progress: Callable[[int], None] | None = None,
+    env=None,
 ) -> dict[str, np.ndarray]:
-    """Roll out the oracle for `num_episodes` episodes and return OGBench's flat arrays."""
-    import gymnasium
-    import ogbench  # noqa: F401  (registers the environments)
+    """Roll out the oracle for `num_episodes` episodes and return OGBench's flat arrays.
 
+    `env` (from `make_collection_env`) is reused instead of building one; it is left open."""
     env_name, dataset_type = parse_manipulation_dataset(dataset_name)
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
-    env = gymnasium.make(
-        env_name, terminate_at_goal=False, mode="data_collection", max_episode_steps=episode_steps
-    )
+    own_env = env is None
+    if own_env:
+        env = make_collection_env(dataset_name, episode_steps)
     # The oracles draw from numpy's global generator, so it is seeded too.
     np.random.seed(seed)
     rng = np.random.default_rng(seed)
@@ -121,7 +142,7 @@ def generate_episodes(
     p_random = (0.2 if env_name.startswith("puzzle") else 0.1) if dataset_type == "noisy" else 0.0
 
     columns: dict[str, list] = {k: [] for k in ("observations", "actions", "terminals", "qpos", "qvel")}
-    has_buttons = env_name.startswith(("scene", "puzzle"))
+    has_buttons = env_name.removeprefix("visual-").startswith(("scene", "puzzle"))
     if has_buttons:
         columns["button_states"] = []
     done_episodes = 0
@@ -164,8 +185,10 @@ def generate_episodes(
         done_episodes += 1
         if progress is not None:
             progress(1)
-    env.close()
-    dtypes = {"observations": np.float32, "actions": np.float32, "terminals": bool,
+    if own_env:
+        env.close()
+    # Visual datasets store frames as uint8 (N, 64, 64, 3), as OGBench's files do.
+    dtypes = {"observations": np.uint8 if env_name.startswith("visual-") else np.float32, "actions": np.float32, "terminals": bool,
               "qpos": np.float32, "qvel": np.float32, "button_states": np.int64}
     return {k: np.asarray(v, dtype=dtypes[k]) for k, v in columns.items()}
 
@@ -177,24 +200,74 @@ def generate_dataset(
     seed: int = 0,
     episode_steps: int = EPISODE_STEPS,
     show_progress: bool = True,
+    policy: str | None = None,
 ) -> Path:
-    """Write `<out_dir>/<dataset_name>.npz` and `-val.npz` (num_episodes // 10, at least 1, episodes).
+    """Write `<out_dir>/<dataset_name>.npz` and `-val.npz` (num_episodes // 10, at least 1, episodes),
+    plus `<dataset_name>.generation.json` recording how they were made and how fast.
 
-    Returns the training file's path. Files are written atomically, so an interrupted run never
-    leaves a half-written dataset behind.
+    Manipulation datasets (state or visual) use OGBench's oracles; navigate datasets use
+    `codrift.data.navigate` (`policy`: "oracle" for pointmaze, the default there; "random" writes
+    placeholder files for locomotion pipeline tests). Returns the training file's path. Files are
+    written atomically, so an interrupted run never leaves a half-written dataset behind.
     """
     from tqdm.auto import tqdm
 
-    parse_manipulation_dataset(dataset_name)
+    from codrift.data import navigate
+
+    if navigate.is_navigate_dataset(dataset_name):
+        policy = policy or "oracle"
+        navigate.check_policy(dataset_name, policy)
+        env = navigate.make_collection_env(dataset_name, episode_steps)
+
+        def rollout(episodes, episode_seed, progress):
+            return navigate.generate_navigate_episodes(dataset_name, episodes, episode_seed, episode_steps, policy,
+                                                       progress, env)
+    else:
+        env_name, dataset_type = parse_manipulation_dataset(dataset_name)
+        if policy not in (None, "oracle"):
+            raise ValueError(f"{dataset_name} is generated by OGBench's oracles only; got policy={policy!r}")
+        policy = f"{'plan' if dataset_type == 'play' else 'markov'} oracle"
+        env = make_collection_env(dataset_name, episode_steps)
+
+        def rollout(episodes, episode_seed, progress):
+            return generate_episodes(dataset_name, episodes, episode_seed, episode_steps, progress, env)
+
     out_dir = Path(out_dir).expanduser()
     out_dir.mkdir(parents=True, exist_ok=True)
     num_val = max(1, num_episodes // 10)
-    with tqdm(total=num_episodes + num_val, desc=f"generating {dataset_name}", unit="ep",
-              disable=not show_progress) as bar:
-        train = generate_episodes(dataset_name, num_episodes, seed, episode_steps, bar.update)
-        # A different seed keeps validation episodes distinct from training ones.
-        val = generate_episodes(dataset_name, num_val, seed + 1_000_003, episode_steps, bar.update)
+    start = time.perf_counter()
+    try:
+        with tqdm(total=num_episodes + num_val, desc=f"generating {dataset_name}", unit="ep",
+                  disable=not show_progress) as bar:
+            train = rollout(num_episodes, seed, bar.update)
+            # A different seed keeps validation episodes distinct from training ones.
+            val = rollout(num_val, seed + 1_000_003, bar.update)
+    finally:
+        env.close()
+    seconds = time.perf_counter() - start
+    steps = len(train["actions"]) + len(val["actions"])
     train_path = out_dir / f"{dataset_name}.npz"
     save_npz_atomic(out_dir / f"{dataset_name}-val.npz", val)
     save_npz_atomic(train_path, train)
+    placeholder = navigate.PLACEHOLDER_KEY in train
+    record = {
+        "dataset": dataset_name,
+        "source": navigate.PLACEHOLDER_NOTE if placeholder else "codrift local generation with OGBench's recipe "
+                                                                   "(not an official OGBench file)",
+        "benchmark_data": not placeholder,
+        "policy": policy,
+        "episodes": num_episodes,
+        "validation_episodes": num_val,
+        "episode_steps": episode_steps,
+        "seed": seed,
+        "env_steps": steps,
+        "seconds": round(seconds, 2),
+        "env_steps_per_s": round(steps / max(seconds, 1e-9), 1),
+    }
+    write_json_atomic(generation_record_path(train_path), record)
     return train_path
+
+
+def generation_record_path(train_path: str | os.PathLike) -> Path:
+    train_path = Path(train_path)
+    return train_path.with_name(train_path.name.removesuffix(".npz") + ".generation.json")

@@ -20,12 +20,18 @@ class LoadedTask:
     dataset_path: Path
 
 
+def _frame_stack(task: TaskSpec) -> int:
+    from codrift.pixels import FRAME_STACK
+
+    return FRAME_STACK if task.visual else 1
+
+
 def make_eval_env(task: TaskSpec):
     """The environment a task is evaluated in (no dataset, no network)."""
     if task.suite.startswith("ogbench"):
         from codrift.data.ogbench_data import make_env, parse_task
 
-        return make_env(parse_task(task.name))
+        return make_env(parse_task(task.name), frame_stack=_frame_stack(task))
     raise ValueError(f"no environment support for suite {task.suite!r} yet")
 
 
@@ -37,6 +43,6 @@ def load_benchmark(task: TaskSpec, dataset_dir: str | os.PathLike | None = None,
 
         og_task = parse_task(task.name)
         path = ensure_dataset(og_task.dataset, dataset_dir, dataset_episodes, dataset_seed)
-        env, train, val = load_task(og_task, path, env)
+        env, train, val = load_task(og_task, path, env, frame_stack=_frame_stack(task))
         return LoadedTask(env, train, val, path)
     raise ValueError(f"no data support for suite {task.suite!r} yet")

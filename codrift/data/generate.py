@@ -7,6 +7,10 @@ data from the Markov oracles (`min_norm=0.4`, per-episode Gaussian action noise
 `xi ~ U(0, 0.1)` scaled x1, x1, x1, x3, x10, random actions with probability 0.1, or 0.2 for
 puzzles). The file format is OGBench's: a training `.npz` and a `-val.npz` holding one tenth
 as many episodes, trajectories concatenated, `terminals` true on each trajectory's last row.
+`visual-` datasets are the same rollouts in the pixel env: the oracles read the privileged state
+in `info`, and the stored observations are the env's 64x64x3 uint8 frames (rendering needs a
+headless MUJOCO_GL backend, see `codrift/__init__.py`). `generate_dataset` also dispatches the
+navigate datasets to `codrift.data.navigate`.
 """
 
 from __future__ import annotations

@@ -13,6 +13,8 @@ observation, the action, `terminals` (the episode's last row) and the pre-step `
   downloads; codrift cannot obtain them. `policy="random"` writes files in the exact format from a
   uniformly random policy, for testing the pipeline only. Such files carry the `PLACEHOLDER_KEY`
   marker, their record says `benchmark_data: false`, and the loader refuses them as official data.
+  (OGBench's antsoccer data comes from a separate script, the agent walking to the ball and then
+  dribbling it; placeholders only reproduce its file layout, with a random ball start cell.)
 """
 
 from __future__ import annotations

@@ -192,8 +192,8 @@ def generate_episodes(
     if own_env:
         env.close()
     # Visual datasets store frames as uint8 (N, 64, 64, 3), as OGBench's files do.
-    dtypes = {"observations": np.uint8 if env_name.startswith("visual-") else np.float32, "actions": np.float32, "terminals": bool,
-              "qpos": np.float32, "qvel": np.float32, "button_states": np.int64}
+    dtypes = {"observations": np.uint8 if env_name.startswith("visual-") else np.float32, "actions": np.float32,
+              "terminals": bool, "qpos": np.float32, "qvel": np.float32, "button_states": np.int64}
     return {k: np.asarray(v, dtype=dtypes[k]) for k, v in columns.items()}
 
 

@@ -142,7 +142,8 @@ def ensure_dataset(dataset: str, dataset_dir: str | os.PathLike | None = None,
         if not (train_path.exists() and val_path.exists()):
             raise DatasetFileError(
                 f"cannot generate {dataset}: OGBench collects it with trained expert policies, which codrift "
-                "cannot obtain; use the official files (drop --dataset-episodes). " + _missing_file_hint(dataset, dataset_dir)
+                "cannot obtain; use the official files (drop --dataset-episodes). "
+                + _missing_file_hint(dataset, dataset_dir)
                 + f" To exercise the pipeline with random-policy placeholder data (NOT benchmark data, scores "
                 f"meaningless), write it explicitly first: `codrift data generate {dataset} --policy random "
                 f"--episodes {generate_episodes} --seed {seed} --out {folder}`."
@@ -159,7 +160,8 @@ def ensure_dataset(dataset: str, dataset_dir: str | os.PathLike | None = None,
         train_path, val_path = dataset_paths(dataset, dataset_dir)
         if not (train_path.exists() and val_path.exists()):
             download_dataset(dataset, dataset_dir, base_url)
-    hint = f"Regenerate it with `codrift data generate {dataset}` or delete it to download it again."
+    hint = ("Replace it with the official file from OGBench's servers." if needs_expert(dataset) else
+            f"Regenerate it with `codrift data generate {dataset}` or delete it to download it again.")
     for path in (train_path, val_path):
         validate_ogbench_file(path, hint)
         if not placeholder_requested:
@@ -206,7 +208,7 @@ def load_task(task: str | OGBenchTask, train_path: str | os.PathLike, env=None,
 
     task = parse_task(task) if isinstance(task, str) else task
     if env is None:
-        env = make_env(task)
+        env = make_env(task, frame_stack=frame_stack)
     train, val = ogbench.make_env_and_datasets(task.name, dataset_path=str(train_path), dataset_only=True, cur_env=env)
     env_shape = tuple(env.observation_space.shape)
     action_dim = env.action_space.shape[-1]

@@ -20,13 +20,19 @@ class LoadedTask:
     dataset_path: Path
 
 
+def _frame_stack(task: TaskSpec) -> int:
+    from codrift.pixels import FRAME_STACK
+
+    return FRAME_STACK if task.visual else 1
+
+
 def make_eval_env(task: TaskSpec, dataset_dir: str | os.PathLike | None = None):
     """The environment a task is evaluated in (no dataset, no network). For D4RL, `dataset_dir`
     pointing at an original D4RL file selects the original environment."""
     if task.suite.startswith("ogbench"):
         from codrift.data.ogbench_data import make_env, parse_task
 
-        return make_env(parse_task(task.name))
+        return make_env(parse_task(task.name), frame_stack=_frame_stack(task))
     if task.suite.startswith("d4rl"):
         from codrift.data.d4rl_data import make_env
 
@@ -42,7 +48,7 @@ def load_benchmark(task: TaskSpec, dataset_dir: str | os.PathLike | None = None,
 
         og_task = parse_task(task.name)
         path = ensure_dataset(og_task.dataset, dataset_dir, dataset_episodes, dataset_seed)
-        env, train, val = load_task(og_task, path, env)
+        env, train, val = load_task(og_task, path, env, frame_stack=_frame_stack(task))
         return LoadedTask(env, train, val, path)
     if task.suite.startswith("d4rl"):
         from codrift.data.d4rl_data import load_d4rl

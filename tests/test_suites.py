@@ -132,7 +132,7 @@ def test_ogbench_pixel_suite_end_to_end(tmp_path, monkeypatch):
     (folder / "generation.json").write_text(generation_record_path(path).read_text())
 
     real_env = train_module.make_eval_env
-    monkeypatch.setattr(train_module, "make_eval_env", lambda t: gymnasium.wrappers.TimeLimit(real_env(t), 5))
+    monkeypatch.setattr(train_module, "make_eval_env", lambda t, *a: gymnasium.wrappers.TimeLimit(real_env(t, *a), 5))
     summary, config = _train(tmp_path, task.name, tmp_path, 2)
     assert config["agent"]["encoder"] == "impala_small" and config["agent"]["alpha"] == pytest.approx(2 * 300 / 5)
     assert config["observation_shape"] == [64, 64, 9] and config["dataset_transitions"] == 22

@@ -51,7 +51,7 @@ def _train(args: argparse.Namespace) -> int:
     changes = {name: getattr(args, name) for name in ("seed", "steps", "online_steps", "eval_interval",
                                                        "eval_episodes", "log_interval", "checkpoint_interval",
                                                        "output_dir", "run_name", "dataset_dir", "dataset_episodes",
-                                                       "setting")
+                                                       "setting", "online_sampling", "online_capacity")
                if getattr(args, name) is not None}
     changes["agent_name"] = args.agent
     if args.no_progress:
@@ -67,8 +67,16 @@ def _train(args: argparse.Namespace) -> int:
     score = "n/a (no evaluation)" if summary["score"] is None else f"{summary['score']:.1f}"
     print(f"score {score}  ({summary['score_protocol']})")
     rate = summary["update_steps_per_s"]
-    print(f"wall time {summary['wall_time_s']:.0f} s"
-          + (f", {rate:.1f} update steps/s" if rate is not None else " (already trained to --steps; nothing to do)"))
+    wall = f"wall time {summary['wall_time_s']:.0f} s"
+    if summary.get("online_steps"):
+        offline, online = ("n/a" if summary[k] is None else f"{summary[k]:.1f}" for k in ("offline_score", "online_score"))
+        online_rate = summary["online_steps_per_s"]
+        print(f"offline score {offline} -> online score {online} ({summary['steps']} offline, "
+              f"{summary['online_steps']} online steps)")
+        print(wall + (f", {rate:.1f} offline update steps/s" if rate is not None else "")
+              + (f", {online_rate:.1f} online steps/s" if online_rate is not None else " (nothing left to train)"))
+    else:
+        print(wall + (f", {rate:.1f} update steps/s" if rate is not None else " (already trained to --steps; nothing to do)"))
     print(f"run directory: {run_dir}")
     return 0
 
@@ -132,6 +140,12 @@ def build_parser(agent_name: str = "codrift") -> argparse.ArgumentParser:
     train.add_argument("--seed", type=int)
     train.add_argument("--steps", type=int, help="offline gradient steps (default: the task table)")
     train.add_argument("--online-steps", type=int, help="environment steps after the offline phase")
+    train.add_argument("--online-sampling", choices=["uniform", "balanced"],
+                       help="online batches: uniform over the buffer, or half offline / half online "
+                       "(default: the agent's; uniform for codrift, balanced for rlpd)")
+    train.add_argument("--online-capacity", type=int,
+                       help="online transitions kept; the oldest online ones go first, offline data is never "
+                       "evicted (default: --online-steps, i.e. nothing is evicted)")
     train.add_argument("--eval-interval", type=int)
     train.add_argument("--eval-episodes", type=int)
     train.add_argument("--log-interval", type=int)

@@ -15,8 +15,12 @@ class TrainConfig:
     agent_name: str = "codrift"  # a key of `codrift.agents.AGENTS`
     setting: str = "offline"  # or "offline-to-online" (the registry holds both settings' rows)
     seed: int = 0
-    steps: int | None = None  # offline gradient steps
+    steps: int | None = None  # offline gradient steps (0: no offline phase; needs online steps)
     online_steps: int | None = None  # environment steps after the offline phase (0: none)
+    # Online phase (codrift/online.py). Sampling "uniform" over the whole buffer or "balanced"
+    # (half offline, half online); None: the agent's choice (uniform for CoDrift, balanced for RLPD).
+    online_sampling: str | None = None
+    online_capacity: int | None = None  # online rows kept (oldest online evicted first); None: online_steps
     eval_interval: int | None = None
     eval_episodes: int = 50
     log_interval: int = 5_000
@@ -31,9 +35,13 @@ class TrainConfig:
     agent: dict[str, Any] = dataclasses.field(default_factory=dict)  # explicit agent options
 
     def __post_init__(self) -> None:
-        for name in ("steps", "eval_interval", "log_interval", "checkpoint_interval"):
+        for name in ("eval_interval", "log_interval", "checkpoint_interval", "online_capacity"):
             if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.steps is not None and self.steps < 0:
+            raise ValueError(f"TrainConfig.steps must be >= 0, got {self.steps}")
+        if self.online_sampling not in (None, "uniform", "balanced"):
+            raise ValueError(f"TrainConfig.online_sampling must be 'uniform' or 'balanced', got {self.online_sampling!r}")
         if self.online_steps is not None and self.online_steps < 0:
             raise ValueError(f"TrainConfig.online_steps must be >= 0, got {self.online_steps}")
         if self.setting not in ("offline", "offline-to-online"):
@@ -47,6 +55,9 @@ class TrainConfig:
         online = task.online_steps if self.online_steps is None else self.online_steps
         eval_interval = task.eval_interval if self.eval_interval is None else self.eval_interval
         checkpoint = eval_interval if self.checkpoint_interval is None else self.checkpoint_interval
+        if steps == 0 and online == 0:
+            raise ValueError(f"{task.name}: 0 offline steps and 0 online steps leave nothing to train; "
+                             "pass --steps or --online-steps")
         return self.replace(steps=steps, online_steps=online, eval_interval=eval_interval,
                             checkpoint_interval=checkpoint)
 

@@ -9,6 +9,20 @@ import numpy as np
 Policy = Callable[[np.ndarray, int], np.ndarray]  # (observation, step seed) -> action
 
 
+def make_policy(agent, seed: int) -> Policy:
+    """An agent's `sample_actions` as a `Policy`: the step seed picks the noise, so runs repeat."""
+    import jax
+    import jax.numpy as jnp
+
+    base = jax.random.PRNGKey(seed)
+
+    def policy(observation: np.ndarray, step_seed: int) -> np.ndarray:
+        key = jax.random.fold_in(base, step_seed)
+        return np.asarray(agent.sample_actions(jnp.asarray(observation, jnp.float32), key))
+
+    return policy
+
+
 def evaluate(policy: Policy, env, num_episodes: int, seed: int = 0, task=None) -> dict[str, float]:
     """Run `num_episodes` episodes; success is `info['success']` at each episode's end. With a
     `task` (a `TaskSpec`) whose score is D4RL's, the mean normalized return is added."""

@@ -80,3 +80,33 @@ class GeneratorPolicy(nn.Module):
     def __call__(self, observations: jax.Array, noise: jax.Array) -> jax.Array:
         features = jnp.concatenate([encode(self.encoder, observations, noise), noise], axis=-1)
         return jnp.tanh(MLP(self.hidden_dims, self.action_dim, layer_norm=self.layer_norm)(features))
+
+
+class TanhGaussianPolicy(nn.Module):
+    """Gaussian policy squashed by tanh (SAC, RLPD): returns the pre-tanh mean and log std, which
+    `tanh_gaussian_sample` turns into actions and their log-probabilities."""
+
+    hidden_dims: Sequence[int]
+    action_dim: int
+    log_std_min: float = -20.0
+    log_std_max: float = 2.0
+    layer_norm: bool = False
+    encoder: str | None = None
+
+    @nn.compact
+    def __call__(self, observations: jax.Array) -> tuple[jax.Array, jax.Array]:
+        encoder = make_encoder(self.encoder)
+        features = observations if encoder is None else encoder(observations)
+        out = MLP(self.hidden_dims, 2 * self.action_dim, layer_norm=self.layer_norm)(features)
+        mean, log_std = jnp.split(out, 2, axis=-1)
+        return mean, jnp.clip(log_std, self.log_std_min, self.log_std_max)
+
+
+def tanh_gaussian_sample(mean: jax.Array, log_std: jax.Array, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """A reparameterised sample a = tanh(mean + std * eps) and log pi(a) with the tanh correction."""
+    eps = jax.random.normal(key, mean.shape)
+    pre_tanh = mean + jnp.exp(log_std) * eps
+    gaussian_log_prob = -0.5 * jnp.square(eps) - log_std - 0.5 * jnp.log(2.0 * jnp.pi)
+    # log(1 - tanh(x)^2) written so that it stays finite for large |x|.
+    log_det = 2.0 * (jnp.log(2.0) - pre_tanh - jax.nn.softplus(-2.0 * pre_tanh))
+    return jnp.tanh(pre_tanh), jnp.sum(gaussian_log_prob - log_det, axis=-1)

@@ -23,7 +23,8 @@ from codrift.checkpoints import latest_step, restore_checkpoint, save_checkpoint
 from codrift.config import TrainConfig
 from codrift.data.dataset import Dataset
 from codrift.data.sources import load_benchmark, make_eval_env
-from codrift.evaluation import evaluate, task_score
+from codrift.evaluation import evaluate, make_policy, task_score
+from codrift.online import check_resumable, resolve_schedule, run_online_phase
 from codrift.records import MetricsLog, read_jsonl, write_json_atomic
 from codrift.tasks import TaskSpec, get_task, resolve_agent_config
 
@@ -59,16 +60,6 @@ def make_update_chunk(batch_size: int, length: int):
     return chunk
 
 
-def make_policy(agent, seed: int):
-    base = jax.random.PRNGKey(seed)
-
-    def policy(observation: np.ndarray, step_seed: int) -> np.ndarray:
-        key = jax.random.fold_in(base, step_seed)
-        return np.asarray(agent.sample_actions(jnp.asarray(observation, jnp.float32), key))
-
-    return policy
-
-
 def resolved_config(config: TrainConfig, task: TaskSpec, agent, dataset_path: Path, data: Dataset) -> dict[str, Any]:
     import flax
     import ogbench
@@ -88,7 +79,8 @@ def resolved_config(config: TrainConfig, task: TaskSpec, agent, dataset_path: Pa
 
 
 # Settings that may differ between a run and its resumption.
-RESUMABLE_CHANGES = ("steps", "progress", "eval_episodes", "eval_interval", "log_interval", "checkpoint_interval")
+RESUMABLE_CHANGES = ("steps", "online_steps", "progress", "eval_episodes", "eval_interval", "log_interval",
+                     "checkpoint_interval")
 
 
 def _check_resumable(run_dir: Path, resolved: dict[str, Any]) -> None:
@@ -114,8 +106,8 @@ def train(config: TrainConfig) -> Path:
     from tqdm.auto import tqdm
 
     task = get_task(config.task, config.setting)
-    config = config.resolve(task)
     agent_cls = get_agent(config.agent_name)
+    config = resolve_schedule(config, task, agent_cls)
     env = make_eval_env(task)
     # Resolved before any dataset is generated or downloaded, so bad agent options fail at once.
     agent_config = resolve_agent_config(agent_cls, task, env.action_space.shape[-1], config.agent)
@@ -133,16 +125,18 @@ def train(config: TrainConfig) -> Path:
     start = 0
     if latest_step(checkpoint_dir) is not None:
         agent, start = restore_checkpoint(checkpoint_dir, agent)
+    check_resumable(run_dir, config, start)
     evals = [row for row in read_jsonl(run_dir / "eval.jsonl") if row["step"] <= start]
 
     log = MetricsLog(run_dir)
-    data = {k: jnp.asarray(v) for k, v in train_data.arrays.items()}
     length = _chunk_length(config)
     val_rng = np.random.default_rng(config.seed + 1)
     key = jax.random.fold_in(jax.random.PRNGKey(config.seed), start)
     compile_start = time.time()
-    # Compiled ahead of the loop so that steps/s measures training, not XLA compilation.
-    chunk = make_update_chunk(agent.config.batch_size, length).lower(agent, data, key).compile()
+    if start < config.steps:  # nothing to compile (or copy to the device) once the offline phase is done
+        data = {k: jnp.asarray(v) for k, v in train_data.arrays.items()}
+        # Compiled ahead of the loop so that steps/s measures training, not XLA compilation.
+        chunk = make_update_chunk(agent.config.batch_size, length).lower(agent, data, key).compile()
     compile_time = time.time() - compile_start
     wall_start, trained_time, step = time.time(), 0.0, start
     postfix: dict[str, str] = {}
@@ -178,6 +172,10 @@ def train(config: TrainConfig) -> Path:
                 bar.set_postfix(postfix, refresh=True)
             if step % config.checkpoint_interval == 0 or step == config.steps:
                 save_checkpoint(checkpoint_dir, step, agent)
+    online_summary: dict[str, Any] = {}
+    if config.online_steps:
+        data = chunk = None  # the offline arrays' device copy is not needed online
+        agent, online_summary = run_online_phase(config, task, agent, env, train_data, run_dir, log, evals, step)
     log.close()
 
     summary = {
@@ -187,13 +185,16 @@ def train(config: TrainConfig) -> Path:
         "steps": config.steps,
         "wall_time_s": time.time() - wall_start,
         "compile_time_s": compile_time,
-        "update_steps_per_s": (config.steps - start) / max(trained_time, 1e-9) if step > start else None,
+        "update_steps_per_s": (config.steps - start) / max(trained_time, 1e-9) if config.steps > start else None,
         "evaluations": evals,
         "final_success": evals[-1]["success"] if evals else None,
         "score": task_score(task, evals) if evals else None,
         "score_protocol": task.score_protocol,
         "run_dir": str(run_dir),
+        **online_summary,
     }
+    if online_summary.get("online_score") is not None:
+        summary["score"] = online_summary["online_score"]  # the paper's offline-to-online column
     write_json_atomic(run_dir / "summary.json", summary)
     return run_dir
 

@@ -11,6 +11,7 @@ import importlib
 
 AGENTS: dict[str, str] = {
     "codrift": "codrift.agents.codrift:CoDriftAgent",
+    "rlpd": "codrift.agents.rlpd:RLPDAgent",
 }
 
 

@@ -154,6 +154,9 @@ def run_online_phase(config: TrainConfig, task: TaskSpec, agent, eval_env, offli
             window = _Window(dict(zip(state["window_keys"].tolist(), state["window_sums"].tolist())),
                              int(state["window_count"]))
     restore_online(replay_dir, buffer, done)  # with done == 0: drops chunks of an earlier, unfinished try
+    for stale in replay_dir.glob("state-*.npz"):  # states past the checkpoint resumed from
+        if int(stale.stem.removeprefix("state-")) > start:
+            stale.unlink()
     observation = _restart_episode(env, episode, buffer)
 
     logged = {stream: _logged_after(run_dir, stream, start) for stream in ("online", "episodes", "eval")}

@@ -111,6 +111,17 @@ def test_buffer_keeps_offline_data_and_evicts_oldest_online_rows(tmp_path):
     for key in KEYS:
         assert np.array_equal(other.online[key], buffer.online[key])
 
+    # The ring grows by doubling while it fills (memory is spent only on rows in use).
+    growing = ReplayBuffer(offline, online_capacity=2500)
+    assert len(growing.online["rewards"]) == 1024
+    many = transitions(0, 3000)
+    growing.extend({k: v[:1000] for k, v in many.items()})
+    for i in range(1000, 1100):
+        growing.add({k: v[i] for k, v in many.items()})
+    growing.extend({k: v[1100:] for k, v in many.items()})
+    assert len(growing.online["rewards"]) == 2500 and growing.online_size == 2500
+    assert np.array_equal(growing.online_rows(500, 3000)["rewards"], np.arange(500, 3000))
+
     # Append-only chunks rebuild the same ring; chunks past the resumed step are dropped.
     chunked = ReplayBuffer(offline, online_capacity=8)
     save_online_chunk(tmp_path, chunked, 0)  # nothing added: no file

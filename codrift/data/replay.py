@@ -59,8 +59,22 @@ class ReplayBuffer:
         self.offline = offline.arrays
         self.offline_size = len(offline)
         self.online_capacity = int(online_capacity)
-        self.online = {k: np.zeros((self.online_capacity, *v.shape[1:]), dtype=v.dtype) for k, v in self.offline.items()}
+        # Grown by doubling up to the capacity, so a large capacity costs memory only once used
+        # (a million pixel transitions would be ~25 GB).
+        initial = min(self.online_capacity, 1024)
+        self.online = {k: np.zeros((initial, *v.shape[1:]), dtype=v.dtype) for k, v in self.offline.items()}
         self.online_added = 0  # online transitions ever added (evicted ones included)
+
+    def _reserve(self, rows: int) -> None:
+        allocated = len(self.online["observations"])
+        if rows <= allocated or allocated == self.online_capacity:
+            return
+        # Before the ring first wraps, its rows are slots [0, online_added): a prefix copy keeps them.
+        size = min(self.online_capacity, max(rows, 2 * allocated))
+        for key, old in self.online.items():
+            grown = np.zeros((size, *old.shape[1:]), dtype=old.dtype)
+            grown[:allocated] = old
+            self.online[key] = grown
 
     @property
     def online_size(self) -> int:
@@ -70,6 +84,7 @@ class ReplayBuffer:
         return self.offline_size + self.online_size
 
     def add(self, transition: dict[str, np.ndarray]) -> None:
+        self._reserve(self.online_added + 1)
         slot = self.online_added % self.online_capacity
         for key in KEYS:
             self.online[key][slot] = transition[key]
@@ -78,6 +93,7 @@ class ReplayBuffer:
     def extend(self, rows: dict[str, np.ndarray]) -> None:
         """Append many rows in order, exactly as that many `add` calls would."""
         count = len(rows["observations"])
+        self._reserve(self.online_added + count)
         slots = (self.online_added + np.arange(count)) % self.online_capacity
         # Only the last `capacity` rows survive; writing just those keeps slot order unambiguous.
         keep = slice(max(0, count - self.online_capacity), count)

@@ -69,14 +69,16 @@ def _train(args: argparse.Namespace) -> int:
     rate = summary["update_steps_per_s"]
     wall = f"wall time {summary['wall_time_s']:.0f} s"
     if summary.get("online_steps"):
-        offline, online = ("n/a" if summary[k] is None else f"{summary[k]:.1f}" for k in ("offline_score", "online_score"))
+        offline, online = ("n/a" if summary[k] is None else f"{summary[k]:.1f}"
+                           for k in ("offline_score", "online_score"))
         online_rate = summary["online_steps_per_s"]
         print(f"offline score {offline} -> online score {online} ({summary['steps']} offline, "
               f"{summary['online_steps']} online steps)")
         print(wall + (f", {rate:.1f} offline update steps/s" if rate is not None else "")
               + (f", {online_rate:.1f} online steps/s" if online_rate is not None else " (nothing left to train)"))
     else:
-        print(wall + (f", {rate:.1f} update steps/s" if rate is not None else " (already trained to --steps; nothing to do)"))
+        print(wall + (f", {rate:.1f} update steps/s" if rate is not None
+                      else " (already trained to --steps; nothing to do)"))
     print(f"run directory: {run_dir}")
     return 0
 

@@ -41,7 +41,8 @@ class TrainConfig:
         if self.steps is not None and self.steps < 0:
             raise ValueError(f"TrainConfig.steps must be >= 0, got {self.steps}")
         if self.online_sampling not in (None, "uniform", "balanced"):
-            raise ValueError(f"TrainConfig.online_sampling must be 'uniform' or 'balanced', got {self.online_sampling!r}")
+            raise ValueError("TrainConfig.online_sampling must be 'uniform' or 'balanced', "
+                             f"got {self.online_sampling!r}")
         if self.online_steps is not None and self.online_steps < 0:
             raise ValueError(f"TrainConfig.online_steps must be >= 0, got {self.online_steps}")
         if self.setting not in ("offline", "offline-to-online"):

@@ -58,8 +58,9 @@ def resolve_schedule(config: TrainConfig, task: TaskSpec, agent_cls: type) -> Tr
                              f"(got --steps {config.steps}) and --online-steps")
         config = config.replace(steps=0)
     config = config.resolve(task)
-    if config.online_steps and config.online_capacity is not None and config.online_capacity < config.checkpoint_interval:
-        raise ValueError(f"online_capacity {config.online_capacity} is smaller than the checkpoint interval "
+    capacity = config.online_capacity
+    if config.online_steps and capacity is not None and capacity < config.checkpoint_interval:
+        raise ValueError(f"online_capacity {capacity} is smaller than the checkpoint interval "
                          f"{config.checkpoint_interval}: rows would be evicted before they are saved; "
                          "raise --online-capacity or lower --checkpoint-interval")
     return config
@@ -150,7 +151,8 @@ def run_online_phase(config: TrainConfig, task: TaskSpec, agent, eval_env, offli
             if str(state["offline_fingerprint"]) != offline_fingerprint:
                 raise ValueError(f"{run_dir}: the offline dataset differs from the one this run's buffer began with; "
                                  "use the same dataset (--dataset-dir, --dataset-episodes) to resume")
-            episode = _Episode(int(state["episode_index"]), list(state["episode_actions"]), float(state["episode_return"]))
+            episode = _Episode(int(state["episode_index"]), list(state["episode_actions"]),
+                               float(state["episode_return"]))
             window = _Window(dict(zip(state["window_keys"].tolist(), state["window_sums"].tolist())),
                              int(state["window_count"]))
     restore_online(replay_dir, buffer, done)  # with done == 0: drops chunks of an earlier, unfinished try

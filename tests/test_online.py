@@ -74,7 +74,8 @@ def online_rows(run_dir) -> dict[str, np.ndarray]:
 def fake_dataset(n: int, seed: int = 0) -> Dataset:
     rng = np.random.default_rng(seed)
     return Dataset.from_arrays({
-        "observations": rng.normal(size=(n, 3)).astype(np.float32), "actions": rng.uniform(-1, 1, (n, 2)).astype(np.float32),
+        "observations": rng.normal(size=(n, 3)).astype(np.float32),
+        "actions": rng.uniform(-1, 1, (n, 2)).astype(np.float32),
         "rewards": np.full(n, -1.0, np.float32), "masks": np.ones(n, np.float32),
         "next_observations": rng.normal(size=(n, 3)).astype(np.float32)})
 

@@ -289,3 +289,42 @@ def test_every_offline_to_online_task_resolves_its_settings():
     with pytest.raises(ValueError, match="evicted before they are saved"):
         online.resolve_schedule(TrainConfig(task=CUBE, online_steps=1000, online_capacity=10, checkpoint_interval=100),
                                 offline_only, codrift_cls)
+
+
+def test_sigkilled_online_run_resumes_identically(reference_run, dataset_dir, tmp_path):
+    """A real kill (SIGKILL: no clean-up, files possibly half written) somewhere after the first
+    online checkpoint; wherever it lands, the resumed run ends exactly where the reference did."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    config = cube_config(dataset_dir, tmp_path, run_name="sigkilled")
+    script = ("import json, sys; from codrift.config import TrainConfig; from codrift.train import train; "
+              "train(TrainConfig.from_dict(json.loads(sys.argv[1])))")
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": jax.config.jax_compilation_cache_dir,
+           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0"}
+    process = subprocess.Popen([sys.executable, "-c", script, json.dumps(config.to_dict())], env=env,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    online_log = tmp_path / "sigkilled" / "online.jsonl"
+    deadline = time.time() + 240
+    while time.time() < deadline and process.poll() is None:
+        if any(row["step"] >= 190 for row in read_jsonl(online_log)) if online_log.exists() else False:
+            break  # past the first online checkpoint (step 100), well before the end (step 290)
+        time.sleep(0.05)
+    assert process.poll() is None, "the run ended before it could be killed"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    before_kill = read_jsonl(online_log)
+
+    train(config)
+    run = tmp_path / "sigkilled"
+    for key, ref in online_rows(reference_run).items():
+        assert np.array_equal(online_rows(run)[key], ref), key
+    same = jax.tree_util.tree_map(lambda a, b: bool(np.array_equal(a, b)), to_state_dict(load_run(reference_run)[0]),
+                                  to_state_dict(load_run(run)[0]))
+    assert all(jax.tree_util.tree_leaves(same))
+    after = read_jsonl(online_log)
+    assert after[: len(before_kill)] == before_kill
+    assert [r["step"] for r in after] == [r["step"] for r in read_jsonl(reference_run / "online.jsonl")]

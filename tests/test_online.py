@@ -190,7 +190,7 @@ def test_killed_online_run_resumes_identically(reference_run, dataset_dir, tmp_p
     reference = reference_run
 
     make_env = online.make_eval_env
-    monkeypatch.setattr(online, "make_eval_env", lambda task: CrashingEnv(make_env(task), crash_at=231))
+    monkeypatch.setattr(online, "make_eval_env", lambda task, *args: CrashingEnv(make_env(task, *args), crash_at=231))
     with pytest.raises(KeyboardInterrupt):
         train(cube_config(dataset_dir, tmp_path, run_name="killed"))
     killed = tmp_path / "killed"

@@ -1,4 +1,5 @@
-"""Networks shared by the agents: MLPs, a critic ensemble and the one-step generator policy.
+"""Networks shared by the agents: MLPs, a critic ensemble, a state value, the one-step generator
+policy, Gaussian and deterministic tanh actors, and the flow velocity field v(s, a_t, t).
 
 Every observation-taking network has an optional `encoder` (name from `codrift/encoders.py`), applied
 to the observations first; each network gets its own encoder, as in FQL's pixel setting."""
@@ -14,13 +15,18 @@ import jax.numpy as jnp
 from codrift.encoders import make_encoder
 
 
+def observation_features(encoder: str | None, observations: jax.Array) -> jax.Array:
+    """The observations through the named encoder (none: unchanged). Call inside a compact module."""
+    module = make_encoder(encoder)
+    return observations if module is None else module(observations)
+
+
 def encode(encoder: str | None, observations: jax.Array, like: jax.Array) -> jax.Array:
     """Observation features (through the named encoder, if any) broadcast to `like`'s leading shape.
 
     `like` may carry extra sample axes (B, K, d) for observations (B, ...): each state is encoded
     once and its features shared by its K samples. Call inside a compact module."""
-    module = make_encoder(encoder)
-    features = observations if module is None else module(observations)
+    features = observation_features(encoder, observations)
     while features.ndim < like.ndim:
         features = features[..., None, :]
     return jnp.broadcast_to(features, like.shape[:-1] + features.shape[-1:])
@@ -80,3 +86,68 @@ class GeneratorPolicy(nn.Module):
     def __call__(self, observations: jax.Array, noise: jax.Array) -> jax.Array:
         features = jnp.concatenate([encode(self.encoder, observations, noise), noise], axis=-1)
         return jnp.tanh(MLP(self.hidden_dims, self.action_dim, layer_norm=self.layer_norm)(features))
+
+
+class ValueNetwork(nn.Module):
+    """State value V(s) (IQL's expectile value) -> shape (...,)."""
+
+    hidden_dims: Sequence[int]
+    layer_norm: bool = True
+    encoder: str | None = None
+
+    @nn.compact
+    def __call__(self, observations: jax.Array) -> jax.Array:
+        features = observation_features(self.encoder, observations)
+        return MLP(self.hidden_dims, 1, layer_norm=self.layer_norm)(features)[..., 0]
+
+
+class DeterministicActor(nn.Module):
+    """a = tanh(f(s)): TD3+BC / ReBRAC's actor."""
+
+    hidden_dims: Sequence[int]
+    action_dim: int
+    layer_norm: bool = False
+    encoder: str | None = None
+
+    @nn.compact
+    def __call__(self, observations: jax.Array) -> jax.Array:
+        features = observation_features(self.encoder, observations)
+        return jnp.tanh(MLP(self.hidden_dims, self.action_dim, layer_norm=self.layer_norm)(features))
+
+
+class GaussianActor(nn.Module):
+    """N(tanh(f(s)), diag(exp(log_std))) with a learned state-independent log std -> (mean, log_std).
+
+    The mean is squashed so that acting with it stays in the action box; the log-likelihood is taken
+    on the unsquashed Gaussian (no tanh change of variables), which suits data clipped to +-(1-1e-5)."""
+
+    hidden_dims: Sequence[int]
+    action_dim: int
+    layer_norm: bool = False
+    encoder: str | None = None
+    log_std_range: tuple[float, float] = (-5.0, 2.0)
+
+    @nn.compact
+    def __call__(self, observations: jax.Array) -> tuple[jax.Array, jax.Array]:
+        features = observation_features(self.encoder, observations)
+        mean = jnp.tanh(MLP(self.hidden_dims, self.action_dim, layer_norm=self.layer_norm)(features))
+        log_std = self.param("log_std", nn.initializers.zeros, (self.action_dim,))
+        return mean, jnp.broadcast_to(jnp.clip(log_std, *self.log_std_range), mean.shape)
+
+
+class VelocityField(nn.Module):
+    """Flow-matching velocity v(s, a_t, t) -> (..., action_dim); `times` has shape (..., 1).
+
+    `noisy_actions` may carry extra sample axes beyond the observations' batch shape (as in `encode`)."""
+
+    hidden_dims: Sequence[int]
+    action_dim: int
+    layer_norm: bool = False
+    encoder: str | None = None
+
+    @nn.compact
+    def __call__(self, observations: jax.Array, noisy_actions: jax.Array, times: jax.Array) -> jax.Array:
+        features = encode(self.encoder, observations, noisy_actions)
+        times = jnp.broadcast_to(times, noisy_actions.shape[:-1] + (1,))
+        inputs = jnp.concatenate([features, noisy_actions, times], axis=-1)
+        return MLP(self.hidden_dims, self.action_dim, layer_norm=self.layer_norm)(inputs)

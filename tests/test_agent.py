@@ -18,9 +18,9 @@ SMALL = dict(actor_hidden_dims=(64, 64), critic_hidden_dims=(64, 64), batch_size
              learning_rate=1e-3, temperature=0.1)
 
 
-def bimodal_data(n=2048, seed=0):
+def bimodal_data(n=2048, seed=0, good_fraction=0.5):
     rng = np.random.default_rng(seed)
-    good = rng.random(n) < 0.5
+    good = rng.random(n) < good_fraction
     actions = np.where(good[:, None], GOOD, BAD) + rng.normal(0, 0.05, (n, 2))
     obs = rng.normal(size=(n, 3))
     return {
@@ -32,9 +32,9 @@ def bimodal_data(n=2048, seed=0):
     }
 
 
-def train_agent(config: CoDriftConfig, steps=1500, seed=0):
-    data = bimodal_data()
-    agent = CoDriftAgent.create(seed, 3, 2, config)
+def train_agent(config: CoDriftConfig, steps=1500, seed=0, agent_cls=CoDriftAgent, data=None):
+    data = bimodal_data() if data is None else data
+    agent = agent_cls.create(seed, 3, 2, config)
     chunk = make_update_chunk(config.batch_size, 500)
     key = jax.random.PRNGKey(seed)
     for _ in range(steps // 500):

@@ -11,6 +11,11 @@ import importlib
 
 AGENTS: dict[str, str] = {
     "codrift": "codrift.agents.codrift:CoDriftAgent",
+    "fql": "codrift.agents.fql:FQLAgent",
+    "ifql": "codrift.agents.ifql:IFQLAgent",
+    "rebrac": "codrift.agents.rebrac:ReBRACAgent",
+    "iql": "codrift.agents.iql:IQLAgent",
+    "bc": "codrift.agents.bc:BCAgent",
 }
 
 

@@ -7,9 +7,23 @@ import dataclasses
 import numpy as np
 
 
+def next_actions_of(arrays: dict[str, np.ndarray]) -> np.ndarray:
+    """The data's action at each transition's next state, for agents whose critic penalises the
+    policy's next action against it (ReBRAC). Rows are in episode order, so it is the next row's
+    action wherever that row starts at this row's next observation; at an episode's last row no
+    data action at s' exists and the row's own action stands in (FQL's loader takes the next
+    row's action there, which belongs to another episode)."""
+    actions, observations, next_observations = arrays["actions"], arrays["observations"], arrays["next_observations"]
+    following = np.concatenate([actions[1:], actions[-1:]], axis=0)
+    continues = np.zeros(len(actions), dtype=bool)
+    continues[:-1] = np.all((next_observations[:-1] == observations[1:]).reshape(len(actions) - 1, -1), axis=-1)
+    return np.where(continues.reshape(-1, *([1] * (actions.ndim - 1))), following, actions)
+
+
 @dataclasses.dataclass(frozen=True)
 class Dataset:
-    """Arrays with one row per transition: observations, actions, rewards, masks, next_observations."""
+    """Arrays with one row per transition: observations, actions, rewards, masks, next_observations,
+    and next_actions (derived by `next_actions_of` when not given)."""
 
     KEYS = ("observations", "actions", "rewards", "masks", "next_observations")
 
@@ -34,7 +48,11 @@ class Dataset:
             raise ValueError(f"{source}: observations and next_observations differ in shape")
         if n == 0:
             raise ValueError(f"{source}: no transitions")
-        return cls({k: np.asarray(arrays[k]) for k in cls.KEYS})
+        kept = {k: np.asarray(arrays[k]) for k in cls.KEYS}
+        kept["next_actions"] = np.asarray(arrays["next_actions"]) if "next_actions" in arrays else next_actions_of(kept)
+        if kept["next_actions"].shape != kept["actions"].shape:
+            raise ValueError(f"{source}: next_actions and actions differ in shape")
+        return cls(kept)
 
     def __len__(self) -> int:
         return len(self.arrays["observations"])

@@ -11,7 +11,9 @@ not repeated, so an interrupted comparison continues where it stopped. Results: 
 evaluation; wall time; update steps/s) and a JSON file with every run's raw numbers.
 
 The paper's protocol (1M steps, 4x512, batch 256, 50 episodes x 10 evaluations) takes about a day
-per run on a 2-core CPU; this one is sized to finish in about an hour for the default grid.
+per run on a 2-core CPU; this one is sized so that the default grid (5 agents x 2 tasks x 2 seeds)
+finishes in about an hour on a shared 2-core machine. CoDrift's update with K = 8 is the slowest, and
+evaluation on puzzle (500-step episodes) costs about as much as training there.
 """
 
 from __future__ import annotations
@@ -40,9 +42,9 @@ class Protocol:
     one-step policy, critics, value); `agent_extra` holds per-agent sizes that have no counterpart
     elsewhere (CoDrift's K)."""
 
-    steps: int = 12_000
-    eval_interval: int = 4_000
-    eval_episodes: int = 20
+    steps: int = 9_000
+    eval_interval: int = 3_000
+    eval_episodes: int = 10
     hidden_dims: tuple[int, ...] = (256, 256)
     batch_size: int = 128
     learning_rate: float = 1e-3

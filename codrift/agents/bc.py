@@ -15,7 +15,8 @@ import jax
 import jax.numpy as jnp
 from flax.training.train_state import TrainState
 
-from codrift.agents.common import example_inputs, gaussian_log_prob, gradient_step, make_train_state
+from codrift.agents.common import (example_inputs, gaussian_log_prob, gradient_step, make_train_state,
+                                   raise_for_problems, shared_config_problems)
 from codrift.networks import GaussianActor
 
 Batch = dict[str, jax.Array]
@@ -32,8 +33,7 @@ class BCConfig:
     encoder: str | None = None
 
     def __post_init__(self) -> None:
-        if self.batch_size < 1 or self.learning_rate <= 0:
-            raise ValueError("invalid BCConfig: batch_size must be >= 1 and learning_rate > 0")
+        raise_for_problems(self, shared_config_problems(self))
 
 
 class BCAgent(flax.struct.PyTreeNode):

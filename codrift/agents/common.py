@@ -12,6 +12,8 @@ import jax.numpy as jnp
 import optax
 from flax.training.train_state import TrainState
 
+from codrift.networks import CriticEnsemble, ValueNetwork, VelocityField
+
 
 def example_inputs(observation_shape: int | tuple[int, ...], action_dim: int) -> tuple[jax.Array, jax.Array]:
     """A batch of one zero observation and action, for initialising parameters."""
@@ -99,3 +101,43 @@ def euler_flow_actions(velocity_apply: Callable, velocity_params: Any, observati
         return x + velocity_apply({"params": velocity_params}, observations, x, times) / num_steps
 
     return jnp.clip(jax.lax.fori_loop(0, num_steps, step, noise), -1.0, 1.0)
+
+
+def shared_config_problems(config: Any) -> list[str]:
+    """What is wrong with the fields agent configs share (those `config` has), one message each."""
+    problems = []
+    if getattr(config, "q_agg", "mean") not in ("mean", "min"):
+        problems.append(f"q_agg must be 'mean' or 'min', got {config.q_agg!r}")
+    if getattr(config, "batch_size", 1) < 1:
+        problems.append(f"batch_size must be >= 1, got {config.batch_size}")
+    if getattr(config, "learning_rate", 1.0) <= 0:
+        problems.append(f"learning_rate must be > 0, got {config.learning_rate}")
+    if not 0.0 <= getattr(config, "discount", 0.0) <= 1.0:
+        problems.append(f"discount must lie in [0, 1], got {config.discount}")
+    if not 0.0 < getattr(config, "expectile", 0.5) < 1.0:
+        problems.append(f"expectile must lie in (0, 1), got {config.expectile}")
+    return problems
+
+
+def raise_for_problems(config: Any, problems: list[str]) -> None:
+    if problems:
+        raise ValueError(f"invalid {type(config).__name__}: " + "; ".join(problems))
+
+
+def make_critic(config: Any, key: jax.Array, example_obs: jax.Array, example_act: jax.Array) -> TrainState:
+    """The two-head Q ensemble of every value-based agent, sized by its config's critic fields."""
+    network = CriticEnsemble(config.critic_hidden_dims, 2, config.critic_layer_norm, config.encoder)
+    return make_train_state(network, key, example_obs, example_act, learning_rate=config.learning_rate)
+
+
+def make_value(config: Any, key: jax.Array, example_obs: jax.Array) -> TrainState:
+    """IQL's state value, the critics' size and normalisation."""
+    network = ValueNetwork(config.critic_hidden_dims, config.critic_layer_norm, config.encoder)
+    return make_train_state(network, key, example_obs, learning_rate=config.learning_rate)
+
+
+def make_flow(config: Any, key: jax.Array, example_obs: jax.Array, example_act: jax.Array) -> TrainState:
+    """The behaviour flow's velocity field v(s, a_t, t) (FQL, IFQL), sized by the config's actor fields."""
+    network = VelocityField(config.actor_hidden_dims, example_act.shape[-1], config.actor_layer_norm, config.encoder)
+    return make_train_state(network, key, example_obs, example_act, example_act[..., :1],
+                            learning_rate=config.learning_rate)

@@ -21,8 +21,9 @@ import jax.numpy as jnp
 from flax.training.train_state import TrainState
 
 from codrift.agents.common import (aggregate_q, euler_flow_actions, example_inputs, flow_matching_loss,
-                                   gradient_step, make_train_state, polyak_update, td_target)
-from codrift.networks import CriticEnsemble, GeneratorPolicy, VelocityField
+                                   gradient_step, make_critic, make_flow, make_train_state, polyak_update,
+                                   raise_for_problems, shared_config_problems, td_target)
+from codrift.networks import GeneratorPolicy
 
 Batch = dict[str, jax.Array]
 
@@ -44,15 +45,12 @@ class FQLConfig:
     encoder: str | None = None
 
     def __post_init__(self) -> None:
-        problems = []
-        if self.q_agg not in ("mean", "min"):
-            problems.append(f"q_agg must be 'mean' or 'min', got {self.q_agg!r}")
+        problems = shared_config_problems(self)
         if self.alpha < 0:
             problems.append(f"alpha must be >= 0, got {self.alpha}")
-        if self.flow_steps < 1 or self.batch_size < 1:
-            problems.append("flow_steps and batch_size must be >= 1")
-        if problems:
-            raise ValueError("invalid FQLConfig: " + "; ".join(problems))
+        if self.flow_steps < 1:
+            problems.append(f"flow_steps must be >= 1, got {self.flow_steps}")
+        raise_for_problems(self, problems)
 
 
 class FQLAgent(flax.struct.PyTreeNode):
@@ -76,14 +74,11 @@ class FQLAgent(flax.struct.PyTreeNode):
                config: FQLConfig) -> "FQLAgent":
         rng, flow_key, actor_key, critic_key = jax.random.split(jax.random.PRNGKey(seed), 4)
         example_obs, example_act = example_inputs(observation_shape, action_dim)
-        lr = config.learning_rate
-        flow = make_train_state(VelocityField(config.actor_hidden_dims, action_dim, config.actor_layer_norm,
-                                              config.encoder), flow_key, example_obs, example_act,
-                                example_act[..., :1], learning_rate=lr)
+        flow = make_flow(config, flow_key, example_obs, example_act)
         actor = make_train_state(GeneratorPolicy(config.actor_hidden_dims, action_dim, config.actor_layer_norm,
-                                                 config.encoder), actor_key, example_obs, example_act, learning_rate=lr)
-        critic = make_train_state(CriticEnsemble(config.critic_hidden_dims, 2, config.critic_layer_norm, config.encoder),
-                                  critic_key, example_obs, example_act, learning_rate=lr)
+                                                 config.encoder), actor_key, example_obs, example_act,
+                                 learning_rate=config.learning_rate)
+        critic = make_critic(config, critic_key, example_obs, example_act)
         return cls(rng=rng, flow=flow, actor=actor, critic=critic, target_critic_params=critic.params, config=config,
                    action_dim=action_dim, observation_ndim=example_obs.ndim - 1)
 

@@ -19,9 +19,9 @@ import jax.numpy as jnp
 from flax.training.train_state import TrainState
 
 from codrift.agents.common import (aggregate_q, euler_flow_actions, example_inputs, flow_matching_loss,
-                                   gradient_step, implicit_critic_loss, implicit_value_loss, make_train_state,
-                                   polyak_update)
-from codrift.networks import CriticEnsemble, ValueNetwork, VelocityField
+                                   gradient_step, implicit_critic_loss, implicit_value_loss, make_critic,
+                                   make_flow, make_value, polyak_update, raise_for_problems,
+                                   shared_config_problems)
 
 Batch = dict[str, jax.Array]
 
@@ -43,15 +43,10 @@ class IFQLConfig:
     encoder: str | None = None
 
     def __post_init__(self) -> None:
-        problems = []
-        if self.q_agg not in ("mean", "min"):
-            problems.append(f"q_agg must be 'mean' or 'min', got {self.q_agg!r}")
-        if not 0.0 < self.expectile < 1.0:
-            problems.append(f"expectile must lie in (0, 1), got {self.expectile}")
-        if self.flow_steps < 1 or self.num_candidates < 1 or self.batch_size < 1:
-            problems.append("flow_steps, num_candidates and batch_size must be >= 1")
-        if problems:
-            raise ValueError("invalid IFQLConfig: " + "; ".join(problems))
+        problems = shared_config_problems(self)
+        if self.flow_steps < 1 or self.num_candidates < 1:
+            problems.append(f"flow_steps and num_candidates must be >= 1, got {self.flow_steps}, {self.num_candidates}")
+        raise_for_problems(self, problems)
 
 
 class IFQLAgent(flax.struct.PyTreeNode):
@@ -71,14 +66,9 @@ class IFQLAgent(flax.struct.PyTreeNode):
                config: IFQLConfig) -> "IFQLAgent":
         rng, flow_key, critic_key, value_key = jax.random.split(jax.random.PRNGKey(seed), 4)
         example_obs, example_act = example_inputs(observation_shape, action_dim)
-        lr = config.learning_rate
-        flow = make_train_state(VelocityField(config.actor_hidden_dims, action_dim, config.actor_layer_norm,
-                                              config.encoder), flow_key, example_obs, example_act,
-                                example_act[..., :1], learning_rate=lr)
-        critic = make_train_state(CriticEnsemble(config.critic_hidden_dims, 2, config.critic_layer_norm, config.encoder),
-                                  critic_key, example_obs, example_act, learning_rate=lr)
-        value = make_train_state(ValueNetwork(config.critic_hidden_dims, config.critic_layer_norm, config.encoder),
-                                 value_key, example_obs, learning_rate=lr)
+        flow = make_flow(config, flow_key, example_obs, example_act)
+        critic = make_critic(config, critic_key, example_obs, example_act)
+        value = make_value(config, value_key, example_obs)
         return cls(rng=rng, flow=flow, critic=critic, value=value, target_critic_params=critic.params, config=config,
                    action_dim=action_dim, observation_ndim=example_obs.ndim - 1)
 

@@ -20,8 +20,9 @@ import jax.numpy as jnp
 from flax.training.train_state import TrainState
 
 from codrift.agents.common import (aggregate_q, example_inputs, gaussian_log_prob, gradient_step,
-                                   implicit_critic_loss, implicit_value_loss, make_train_state, polyak_update)
-from codrift.networks import CriticEnsemble, GaussianActor, ValueNetwork
+                                   implicit_critic_loss, implicit_value_loss, make_critic, make_train_state,
+                                   make_value, polyak_update, raise_for_problems, shared_config_problems)
+from codrift.networks import GaussianActor
 
 Batch = dict[str, jax.Array]
 
@@ -43,17 +44,10 @@ class IQLConfig:
     encoder: str | None = None
 
     def __post_init__(self) -> None:
-        problems = []
-        if self.q_agg not in ("mean", "min"):
-            problems.append(f"q_agg must be 'mean' or 'min', got {self.q_agg!r}")
-        if not 0.0 < self.expectile < 1.0:
-            problems.append(f"expectile must lie in (0, 1), got {self.expectile}")
+        problems = shared_config_problems(self)
         if self.awr_temperature < 0:
             problems.append(f"awr_temperature must be >= 0, got {self.awr_temperature}")
-        if self.batch_size < 1:
-            problems.append("batch_size must be >= 1")
-        if problems:
-            raise ValueError("invalid IQLConfig: " + "; ".join(problems))
+        raise_for_problems(self, problems)
 
 
 class IQLAgent(flax.struct.PyTreeNode):
@@ -73,13 +67,11 @@ class IQLAgent(flax.struct.PyTreeNode):
                config: IQLConfig) -> "IQLAgent":
         rng, actor_key, critic_key, value_key = jax.random.split(jax.random.PRNGKey(seed), 4)
         example_obs, example_act = example_inputs(observation_shape, action_dim)
-        lr = config.learning_rate
         actor = make_train_state(GaussianActor(config.actor_hidden_dims, action_dim, config.actor_layer_norm,
-                                               config.encoder), actor_key, example_obs, learning_rate=lr)
-        critic = make_train_state(CriticEnsemble(config.critic_hidden_dims, 2, config.critic_layer_norm, config.encoder),
-                                  critic_key, example_obs, example_act, learning_rate=lr)
-        value = make_train_state(ValueNetwork(config.critic_hidden_dims, config.critic_layer_norm, config.encoder),
-                                 value_key, example_obs, learning_rate=lr)
+                                               config.encoder), actor_key, example_obs,
+                                 learning_rate=config.learning_rate)
+        critic = make_critic(config, critic_key, example_obs, example_act)
+        value = make_value(config, value_key, example_obs)
         return cls(rng=rng, actor=actor, critic=critic, value=value, target_critic_params=critic.params,
                    config=config, action_dim=action_dim, observation_ndim=example_obs.ndim - 1)
 

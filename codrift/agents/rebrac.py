@@ -23,9 +23,9 @@ import jax
 import jax.numpy as jnp
 from flax.training.train_state import TrainState
 
-from codrift.agents.common import (aggregate_q, example_inputs, gradient_step, make_train_state, polyak_update,
-                                   td_target)
-from codrift.networks import CriticEnsemble, DeterministicActor
+from codrift.agents.common import (aggregate_q, example_inputs, gradient_step, make_critic, make_train_state,
+                                   polyak_update, raise_for_problems, shared_config_problems, td_target)
+from codrift.networks import DeterministicActor
 
 Batch = dict[str, jax.Array]
 
@@ -49,15 +49,12 @@ class ReBRACConfig:
     encoder: str | None = None
 
     def __post_init__(self) -> None:
-        problems = []
-        if self.q_agg not in ("mean", "min"):
-            problems.append(f"q_agg must be 'mean' or 'min', got {self.q_agg!r}")
+        problems = shared_config_problems(self)
         if self.alpha_actor < 0 or self.alpha_critic < 0:
-            problems.append("alpha_actor and alpha_critic must be >= 0")
-        if self.policy_delay < 1 or self.batch_size < 1:
-            problems.append("policy_delay and batch_size must be >= 1")
-        if problems:
-            raise ValueError("invalid ReBRACConfig: " + "; ".join(problems))
+            problems.append(f"alpha_actor and alpha_critic must be >= 0, got {self.alpha_actor}, {self.alpha_critic}")
+        if self.policy_delay < 1:
+            problems.append(f"policy_delay must be >= 1, got {self.policy_delay}")
+        raise_for_problems(self, problems)
 
 
 class ReBRACAgent(flax.struct.PyTreeNode):
@@ -81,8 +78,7 @@ class ReBRACAgent(flax.struct.PyTreeNode):
         actor = make_train_state(DeterministicActor(config.actor_hidden_dims, action_dim, config.actor_layer_norm,
                                                     config.encoder), actor_key, example_obs,
                                  learning_rate=config.learning_rate)
-        critic = make_train_state(CriticEnsemble(config.critic_hidden_dims, 2, config.critic_layer_norm, config.encoder),
-                                  critic_key, example_obs, example_act, learning_rate=config.learning_rate)
+        critic = make_critic(config, critic_key, example_obs, example_act)
         return cls(rng=rng, step=jnp.zeros((), jnp.int32), actor=actor, critic=critic,
                    target_actor_params=actor.params, target_critic_params=critic.params, config=config,
                    action_dim=action_dim, observation_ndim=example_obs.ndim - 1)

@@ -89,16 +89,21 @@ def summarise(runs: list[dict], agents: list[str], tasks: list[str]) -> list[dic
             if not mine:
                 continue
             scores = np.array([r["score"] for r in mine])
+            # Episode return (reward = satisfied subgoals - all subgoals, per step) over the same last
+            # three evaluations: partial progress that the success rate cannot show.
+            returns = np.array([np.mean([e["return"] for e in r["evaluations"][-3:]]) for r in mine])
             finals = np.array([100 * r["final_success"] for r in mine])
             rows.append({"agent": agent, "task": task, "seeds": len(mine),
                          "score_mean": float(scores.mean()), "score_std": float(scores.std()),
                          "final_mean": float(finals.mean()), "final_std": float(finals.std()),
+                         "return_mean": float(returns.mean()), "return_std": float(returns.std()),
                          "wall_time_s": float(np.mean([r["wall_time_s"] for r in mine])),
+                         "total_wall_time_s": float(np.sum([r["wall_time_s"] for r in mine])),
                          "update_steps_per_s": float(np.mean([r["update_steps_per_s"] for r in mine]))})
     return rows
 
 
-def markdown(rows: list[dict], protocol: Protocol, command: str, dataset_note: str, elapsed: float) -> str:
+def markdown(rows: list[dict], protocol: Protocol, command: str, dataset_note: str) -> str:
     lines = [
         "# CoDrift and baselines at CPU scale",
         "",
@@ -112,16 +117,19 @@ def markdown(rows: list[dict], protocol: Protocol, command: str, dataset_note: s
         "small scale); mean +- std over seeds (std over seeds, population). Final = the last evaluation alone. "
         "Wall time per run includes compilation, evaluation and checkpointing; update steps/s counts "
         "training only. Both were measured on a 2-core CPU shared with other jobs, so they are under "
-        "contention and only roughly comparable between agents.",
+        "contention and only roughly comparable between agents. Return = the mean episode return over the "
+        "same last three evaluations (reward = satisfied subgoals - all subgoals each step, so 0 is best; an "
+        "episode ends at success or its time limit).",
         "",
-        "| agent | task | seeds | score | final | wall time / run (s) | update steps/s |",
-        "|---|---|---|---|---|---|---|",
+        "| agent | task | seeds | score | final | return | wall time / run (s) | update steps/s |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(f"| {r['agent']} | {r['task']} | {r['seeds']} | {r['score_mean']:.1f} +- {r['score_std']:.1f} | "
-                     f"{r['final_mean']:.1f} +- {r['final_std']:.1f} | {r['wall_time_s']:.0f} | "
-                     f"{r['update_steps_per_s']:.0f} |")
-    lines += ["", f"Total wall time of the comparison: {elapsed / 60:.1f} min.", ""]
+                     f"{r['final_mean']:.1f} +- {r['final_std']:.1f} | {r['return_mean']:.1f} +- {r['return_std']:.1f} | "
+                     f"{r['wall_time_s']:.0f} | {r['update_steps_per_s']:.0f} |")
+    total = sum(r["total_wall_time_s"] for r in rows)
+    lines += ["", f"Sum of the runs' wall times: {total / 60:.1f} min.", ""]
     return "\n".join(lines)
 
 
@@ -153,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     results = Path(args.results)
     results.parent.mkdir(parents=True, exist_ok=True)
     raw_path = results.with_suffix(".json")
-    start, runs = time.time(), []
+    runs = []
     # Seeds outermost, so that an interrupted comparison still has every agent on every task.
     for seed in args.seeds:
         for task in args.tasks:
@@ -167,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
                 rows = summarise(runs, args.agents, args.tasks)
                 write_json_atomic(raw_path, {"command": command, "protocol": dataclasses.asdict(protocol),
                                              "dataset": dataset_note, "rows": rows, "runs": runs})
-                text = markdown(rows, protocol, command, dataset_note, time.time() - start)
+                text = markdown(rows, protocol, command, dataset_note)
                 tmp = results.with_suffix(".md.tmp")
                 tmp.write_text(text)
                 tmp.replace(results)

@@ -78,7 +78,8 @@ def test_next_actions_follow_episodes():
     next_obs[2] = 99.0  # episode boundary after row 2: row 3 starts elsewhere
     actions = np.arange(6, dtype=np.float32)[:, None] * 10
     arrays = dict(observations=obs, next_observations=next_obs, actions=actions)
-    np.testing.assert_array_equal(next_actions_of(arrays)[:, 0], [10, 20, 20, 40, 50, 50])
+    for chunk_rows in (2, 4096):  # chunk borders must not hide or invent a boundary
+        np.testing.assert_array_equal(next_actions_of(arrays, chunk_rows)[:, 0], [10, 20, 20, 40, 50, 50])
     full = Dataset.from_arrays({**arrays, "rewards": np.zeros(6), "masks": np.ones(6)})
     np.testing.assert_array_equal(full.arrays["next_actions"], next_actions_of(arrays))
     with pytest.raises(ValueError, match="next_actions"):

@@ -7,16 +7,20 @@ import dataclasses
 import numpy as np
 
 
-def next_actions_of(arrays: dict[str, np.ndarray]) -> np.ndarray:
+def next_actions_of(arrays: dict[str, np.ndarray], chunk_rows: int = 4096) -> np.ndarray:
     """The data's action at each transition's next state, for agents whose critic penalises the
     policy's next action against it (ReBRAC). Rows are in episode order, so it is the next row's
     action wherever that row starts at this row's next observation; at an episode's last row no
     data action at s' exists and the row's own action stands in (FQL's loader takes the next
     row's action there, which belongs to another episode)."""
     actions, observations, next_observations = arrays["actions"], arrays["observations"], arrays["next_observations"]
+    n = len(actions)
     following = np.concatenate([actions[1:], actions[-1:]], axis=0)
-    continues = np.zeros(len(actions), dtype=bool)
-    continues[:-1] = np.all((next_observations[:-1] == observations[1:]).reshape(len(actions) - 1, -1), axis=-1)
+    continues = np.zeros(n, dtype=bool)
+    for start in range(0, n - 1, chunk_rows):  # in chunks: pixel observations would need a copy of the data
+        stop = min(start + chunk_rows, n - 1)
+        same = next_observations[start:stop] == observations[start + 1:stop + 1]
+        continues[start:stop] = same.reshape(stop - start, -1).all(axis=-1)
     return np.where(continues.reshape(-1, *([1] * (actions.ndim - 1))), following, actions)
 
 

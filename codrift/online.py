@@ -142,6 +142,9 @@ def run_online_phase(config: TrainConfig, task: TaskSpec, agent, eval_env, offli
     sampling = config.online_sampling or getattr(type(agent), "online_sampling", "uniform")
     rows_per_update = agent.config.batch_size * getattr(agent.config, "utd_ratio", 1)
     offline_fingerprint = fingerprint(offline)
+    if getattr(type(agent), "needs_next_actions", False):
+        raise ValueError(f"agent {config.agent_name!r} needs the data's next action for each transition, which "
+                         "online transitions do not have yet; use it offline, or codrift/rlpd online")
     if offline.frame_stack > 1:
         raise ValueError(f"{task.name}: the online phase supports state observations only (the paper's 15 "
                          "offline-to-online tasks are all state-based); train pixel tasks offline")

@@ -27,7 +27,7 @@ def gather_transitions(data: dict, idx, frame_stack: int = 1) -> dict:
     With `frame_stack` > 1 observations are the frames of rows idx-(n-1) .. idx on the channel axis,
     rows before the trajectory's start replaced by its first frame; next observations are the same
     stack one step later, so the next observation of row t equals the observation of row t + 1."""
-    keys = Dataset.KEYS
+    keys = Dataset.KEYS + (("next_actions",) if "next_actions" in data else ())
     if frame_stack == 1:
         return {k: data[k][idx] for k in keys}
     xp = jnp if isinstance(data["observations"], jax.Array) else np
@@ -40,10 +40,28 @@ def gather_transitions(data: dict, idx, frame_stack: int = 1) -> dict:
     return batch
 
 
+def next_actions_of(arrays: dict[str, np.ndarray], chunk_rows: int = 4096) -> np.ndarray:
+    """The data's action at each transition's next state, for agents whose critic penalises the
+    policy's next action against it (ReBRAC). Rows are in episode order, so it is the next row's
+    action wherever that row starts at this row's next observation; at an episode's last row no
+    data action at s' exists and the row's own action stands in (FQL's loader takes the next
+    row's action there, which belongs to another episode)."""
+    actions, observations, next_observations = arrays["actions"], arrays["observations"], arrays["next_observations"]
+    n = len(actions)
+    following = np.concatenate([actions[1:], actions[-1:]], axis=0)
+    continues = np.zeros(n, dtype=bool)
+    for start in range(0, n - 1, chunk_rows):  # in chunks: pixel observations would need a copy of the data
+        stop = min(start + chunk_rows, n - 1)
+        same = next_observations[start:stop] == observations[start + 1:stop + 1]
+        continues[start:stop] = same.reshape(stop - start, -1).all(axis=-1)
+    return np.where(continues.reshape(-1, *([1] * (actions.ndim - 1))), following, actions)
+
+
 @dataclasses.dataclass(frozen=True)
 class Dataset:
-    """Arrays with one row per transition: observations, actions, rewards, masks, next_observations
-    (and `episode_starts` where frames are stacked at sampling time)."""
+    """Arrays with one row per transition: observations, actions, rewards, masks, next_observations,
+    next_actions (derived by `next_actions_of` when not given), and `episode_starts` where frames are
+    stacked at sampling time."""
 
     KEYS = ("observations", "actions", "rewards", "masks", "next_observations")
 
@@ -74,7 +92,11 @@ class Dataset:
             raise ValueError(f"{source}: observations and next_observations differ in shape")
         if n == 0:
             raise ValueError(f"{source}: no transitions")
-        return cls({k: np.asarray(arrays[k]) for k in keys}, frame_stack)
+        kept = {k: np.asarray(arrays[k]) for k in keys}
+        kept["next_actions"] = np.asarray(arrays["next_actions"]) if "next_actions" in arrays else next_actions_of(kept)
+        if kept["next_actions"].shape != kept["actions"].shape:
+            raise ValueError(f"{source}: next_actions and actions differ in shape")
+        return cls(kept, frame_stack)
 
     def __len__(self) -> int:
         return len(self.arrays["observations"])

@@ -29,12 +29,12 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from codrift.data.dataset import Dataset
+from codrift.data.files import save_npz_atomic
 
 KEYS = Dataset.KEYS
 _CHUNK = re.compile(r"online-(\d+)-(\d+)\.npz$")
@@ -128,21 +128,6 @@ class ReplayBuffer:
         return batch
 
 
-def _save_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def chunk_ranges(directory: str | os.PathLike) -> list[tuple[int, int, Path]]:
     directory = Path(directory)
     if not directory.is_dir():
@@ -155,7 +140,8 @@ def save_online_chunk(directory: str | os.PathLike, buffer: ReplayBuffer, first:
     """Write the online rows added since online row `first` (the previous save) as one chunk file."""
     end = buffer.online_added
     if end > first:
-        _save_npz_atomic(Path(directory) / f"online-{first:010d}-{end:010d}.npz", buffer.online_rows(first, end))
+        rows = buffer.online_rows(first, end)
+        save_npz_atomic(Path(directory) / f"online-{first:010d}-{end:010d}.npz", rows, compress=False)
 
 
 def restore_online(directory: str | os.PathLike, buffer: ReplayBuffer, upto: int) -> None:
@@ -179,4 +165,4 @@ def restore_online(directory: str | os.PathLike, buffer: ReplayBuffer, upto: int
 
 def save_state(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
     """Small per-checkpoint state of the online phase (counters, the running episode), atomically."""
-    _save_npz_atomic(Path(path), arrays)
+    save_npz_atomic(Path(path), arrays, compress=False)

@@ -369,3 +369,22 @@ def test_minari_data_of_another_env_is_refused(tmp_path, monkeypatch):
     _collect(get_task("door-human-v1").dataset, pen, 2, lambda ep, t, rng: rng.uniform(-1, 1, 24).astype(np.float32))
     with pytest.raises(DatasetFileError, match="dimension 45 and actions of 24.*39 and 28"):
         load_d4rl(get_task("door-human-v1"), tmp_path)
+
+
+def test_antmaze_offline_to_online_runs_by_its_registered_name(minari_root, tmp_path):
+    # The registered offline-to-online row, with a tiny schedule: the online phase steps the D4RL-like
+    # env and labels its transitions as the offline data is labelled (reward r - 1, mask 1 - terminal).
+    args = ["train", "--task", ANTMAZE, "--setting", "offline-to-online", "--dataset-dir", str(minari_root),
+            "--steps", "20", "--online-steps", "60", "--log-interval", "20", "--eval-interval", "60",
+            "--checkpoint-interval", "20", "--eval-episodes", "1", "--output-dir", str(tmp_path), "--no-progress",
+            *TINY]
+    assert main(args) == 0
+    run = tmp_path / ANTMAZE / "codrift-online-seed0"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["offline_score"] is not None and summary["online_score"] is not None
+    chunks = sorted((run / "replay").glob("online-*.npz"))
+    rows = {k: np.concatenate([np.load(c)[k] for c in chunks]) for k in ("rewards", "masks")}
+    assert len(rows["rewards"]) == 60
+    assert set(np.unique(rows["rewards"])) <= {-1.0, 0.0}
+    np.testing.assert_array_equal(rows["masks"] == 0, rows["rewards"] == 0)  # terminal exactly at the goal
+    assert json.loads((run / "config.json").read_text())["task"]["setting"] == "offline-to-online"

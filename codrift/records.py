@@ -67,6 +67,30 @@ class MetricsLog:
                     self._writer.add_scalar(f"{stream}/{key}", value, step)
             self._writer.flush()
 
+    def drop_after(self, stream: str, step: int) -> int:
+        """Remove the rows of `stream` past `step` (both files, rewritten atomically); returns how many.
+
+        A resumed run calls this for the rows an interrupted run logged after its last checkpoint:
+        their training state is gone, and the resumed run logs those steps again."""
+        rows = read_jsonl(self.run_dir / f"{stream}.jsonl")
+        kept = [row for row in rows if row["step"] <= step]
+        if len(kept) == len(rows):
+            return 0
+        for suffix in ("jsonl", "csv"):
+            path = self.run_dir / f"{stream}.{suffix}"
+            fd, tmp = tempfile.mkstemp(dir=self.run_dir, prefix=f".{path.name}.", suffix=".tmp")
+            with os.fdopen(fd, "w", newline="") as f:
+                if suffix == "jsonl":
+                    f.writelines(json.dumps(row) + "\n" for row in kept)
+                elif kept:
+                    writer = csv.DictWriter(f, fieldnames=list(kept[0]), extrasaction="ignore")
+                    writer.writeheader()
+                    writer.writerows(kept)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        return len(rows) - len(kept)
+
     def close(self) -> None:
         if self._writer is not None:
             self._writer.close()

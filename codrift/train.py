@@ -136,6 +136,9 @@ def train(config: TrainConfig) -> Path:
     evals = [row for row in read_jsonl(run_dir / "eval.jsonl") if row["step"] <= start]
 
     log = MetricsLog(run_dir)
+    if start < config.steps:  # (the online phase keeps and reuses its own rows past the checkpoint)
+        for stream in ("train", "val", "eval"):
+            log.drop_after(stream, start)
     length = _chunk_length(config)
     val_rng = np.random.default_rng(config.seed + 1)
     key = jax.random.fold_in(jax.random.PRNGKey(config.seed), start)

@@ -68,6 +68,24 @@ def test_resume_continues_from_the_last_checkpoint(dataset_dir, tmp_path, capsys
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["steps"] == 300
 
 
+def test_rows_logged_past_the_last_checkpoint_are_replaced_on_resume(dataset_dir, tmp_path):
+    import shutil
+
+    common = ["train", "--task", TASK, "--dataset-dir", str(dataset_dir), "--dataset-episodes", "2",
+              "--log-interval", "100", "--eval-episodes", "0", "--checkpoint-interval", "100", "--steps", "300",
+              "--output-dir", str(tmp_path), "--run-name", "run", "--no-progress", *TINY]
+    assert main(common) == 0
+    run = tmp_path / "run"
+    # As if the run had been killed after logging step 300 but before its checkpoint was written.
+    shutil.rmtree(run / "checkpoints" / "300")
+    assert main(common) == 0
+    for stream in ("train", "val"):
+        steps = [json.loads(line)["step"] for line in (run / f"{stream}.jsonl").read_text().splitlines()]
+        assert steps == [100, 200, 300], stream
+        csv_rows = (run / f"{stream}.csv").read_text().splitlines()
+        assert len(csv_rows) == 4 and csv_rows[0].startswith("step,")
+
+
 def test_bad_input_gives_a_clear_error(tmp_path, capsys):
     assert main(["train", "--task", "cube-single-play-singletask-task7-v0", "--output-dir", str(tmp_path)]) == 2
     assert "unknown task" in capsys.readouterr().err

@@ -121,6 +121,8 @@ def train(config: TrainConfig) -> Path:
     agent_config = resolve_agent_config(agent_cls, task, env.action_space.shape[-1], config.agent)
     loaded = load_benchmark(task, config.dataset_dir, config.dataset_episodes, config.dataset_seed, env)
     env, train_data, val_data, dataset_path = loaded.env, loaded.train, loaded.val, loaded.dataset_path
+    if getattr(agent_cls, "needs_next_actions", False):
+        train_data, val_data = train_data.with_next_actions(), val_data.with_next_actions()
     agent = agent_cls.create(config.seed, train_data.observation_shape, train_data.action_dim, agent_config)
     run_dir = run_dir_of(config)
     run_dir.mkdir(parents=True, exist_ok=True)

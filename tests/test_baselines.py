@@ -80,7 +80,9 @@ def test_next_actions_follow_episodes():
     arrays = dict(observations=obs, next_observations=next_obs, actions=actions)
     for chunk_rows in (2, 4096):  # chunk borders must not hide or invent a boundary
         np.testing.assert_array_equal(next_actions_of(arrays, chunk_rows)[:, 0], [10, 20, 20, 40, 50, 50])
-    full = Dataset.from_arrays({**arrays, "rewards": np.zeros(6), "masks": np.ones(6)})
+    plain = Dataset.from_arrays({**arrays, "rewards": np.zeros(6), "masks": np.ones(6)})
+    assert "next_actions" not in plain.arrays  # derived only for the agents that use them
+    full = plain.with_next_actions()
     np.testing.assert_array_equal(full.arrays["next_actions"], next_actions_of(arrays))
     with pytest.raises(ValueError, match="next_actions"):
         Dataset.from_arrays({**arrays, "rewards": np.zeros(6), "masks": np.ones(6), "next_actions": actions[:, :0]})

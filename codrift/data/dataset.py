@@ -59,9 +59,9 @@ def next_actions_of(arrays: dict[str, np.ndarray], chunk_rows: int = 4096) -> np
 
 @dataclasses.dataclass(frozen=True)
 class Dataset:
-    """Arrays with one row per transition: observations, actions, rewards, masks, next_observations,
-    next_actions (derived by `next_actions_of` when not given), and `episode_starts` where frames are
-    stacked at sampling time."""
+    """Arrays with one row per transition: observations, actions, rewards, masks, next_observations;
+    `next_actions` where an agent needs them (`with_next_actions`), and `episode_starts` where frames
+    are stacked at sampling time."""
 
     KEYS = ("observations", "actions", "rewards", "masks", "next_observations")
 
@@ -93,10 +93,18 @@ class Dataset:
         if n == 0:
             raise ValueError(f"{source}: no transitions")
         kept = {k: np.asarray(arrays[k]) for k in keys}
-        kept["next_actions"] = np.asarray(arrays["next_actions"]) if "next_actions" in arrays else next_actions_of(kept)
-        if kept["next_actions"].shape != kept["actions"].shape:
-            raise ValueError(f"{source}: next_actions and actions differ in shape")
+        if "next_actions" in arrays:
+            kept["next_actions"] = np.asarray(arrays["next_actions"])
+            if kept["next_actions"].shape != kept["actions"].shape:
+                raise ValueError(f"{source}: next_actions and actions differ in shape")
         return cls(kept, frame_stack)
+
+    def with_next_actions(self) -> "Dataset":
+        """This dataset with `next_actions` (derived by `next_actions_of` unless present). Only agents
+        that use them pay for the derivation and for carrying them in every batch."""
+        if "next_actions" in self.arrays:
+            return self
+        return dataclasses.replace(self, arrays={**self.arrays, "next_actions": next_actions_of(self.arrays)})
 
     def __len__(self) -> int:
         return len(self.arrays["observations"])

@@ -51,13 +51,21 @@ STATES_TO_KEEP = 3  # as many as Orbax checkpoints (codrift/checkpoints.py)
 
 def resolve_schedule(config: TrainConfig, task: TaskSpec, agent_cls: type) -> TrainConfig:
     """`config.resolve(task)` plus the online phase's rules: agents that learn from the buffer only
-    (RLPD) get 0 offline steps; a bounded online buffer must outlast a checkpoint interval."""
+    (RLPD) get 0 offline steps; agents needing data next actions and pixel tasks have no online
+    phase; a bounded online buffer must outlast a checkpoint interval."""
     if not getattr(agent_cls, "offline_pretraining", True):
         if config.steps not in (None, 0):
             raise ValueError(f"{agent_cls.__name__} is trained without offline pre-training; pass --steps 0 "
                              f"(got --steps {config.steps}) and --online-steps")
         config = config.replace(steps=0)
     config = config.resolve(task)
+    # Checked here, at start-up, rather than when the online phase begins after the offline one.
+    if config.online_steps and getattr(agent_cls, "needs_next_actions", False):
+        raise ValueError(f"agent {config.agent_name!r} needs the data's next action for each transition, which "
+                         "online transitions do not have; train it offline only, or use codrift or rlpd online")
+    if config.online_steps and task.visual:
+        raise ValueError(f"{task.name}: the online phase supports state observations only (the paper's 15 "
+                         "offline-to-online tasks are all state-based); train pixel tasks offline")
     capacity = config.online_capacity
     if config.online_steps and capacity is not None and capacity < config.checkpoint_interval:
         raise ValueError(f"online_capacity {capacity} is smaller than the checkpoint interval "
@@ -142,12 +150,6 @@ def run_online_phase(config: TrainConfig, task: TaskSpec, agent, eval_env, offli
     sampling = config.online_sampling or getattr(type(agent), "online_sampling", "uniform")
     rows_per_update = agent.config.batch_size * getattr(agent.config, "utd_ratio", 1)
     offline_fingerprint = fingerprint(offline)
-    if getattr(type(agent), "needs_next_actions", False):
-        raise ValueError(f"agent {config.agent_name!r} needs the data's next action for each transition, which "
-                         "online transitions do not have yet; use it offline, or codrift/rlpd online")
-    if offline.frame_stack > 1:
-        raise ValueError(f"{task.name}: the online phase supports state observations only (the paper's 15 "
-                         "offline-to-online tasks are all state-based); train pixel tasks offline")
     env = make_eval_env(task, config.dataset_dir)  # its own: an evaluation must not cut a training episode short
 
     done = start - offline_steps  # online steps already taken

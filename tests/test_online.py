@@ -328,3 +328,18 @@ def test_sigkilled_online_run_resumes_identically(reference_run, dataset_dir, tm
     after = read_jsonl(online_log)
     assert after[: len(before_kill)] == before_kill
     assert [r["step"] for r in after] == [r["step"] for r in read_jsonl(reference_run / "online.jsonl")]
+
+
+def test_online_phases_that_cannot_run_are_refused_at_start_up():
+    from codrift.agents import get_agent
+    from codrift.config import TrainConfig
+    from codrift.online import resolve_schedule
+    from codrift.tasks import get_task
+
+    cube = get_task("cube-single-play-singletask-task2-v0")
+    with pytest.raises(ValueError, match="next action"):
+        resolve_schedule(TrainConfig(agent_name="rebrac", steps=10, online_steps=10), cube, get_agent("rebrac"))
+    pixel = get_task("visual-cube-single-play-singletask-task1-v0")
+    with pytest.raises(ValueError, match="state observations only"):
+        resolve_schedule(TrainConfig(steps=10, online_steps=10), pixel, get_agent("codrift"))
+    assert resolve_schedule(TrainConfig(agent_name="rebrac", steps=10), cube, get_agent("rebrac")).online_steps == 0

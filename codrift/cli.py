@@ -11,6 +11,9 @@ from pathlib import Path
 
 from codrift.agents import AGENTS, get_agent
 from codrift.config import DEMO_CONFIG, TrainConfig
+from codrift.tasks import Suite
+
+SUITES = list(typing.get_args(Suite))
 from codrift.pixels import RenderingError
 
 
@@ -49,6 +52,9 @@ def _train(args: argparse.Namespace) -> int:
 
     agent = {k.removeprefix("agent."): v for k, v in vars(args).items() if k.startswith("agent.") and v is not None}
     base = DEMO_CONFIG if args.task is None else TrainConfig(task=args.task)
+    # The demo's network sizes suit every agent; its CoDrift-only options (num_samples) are dropped for others.
+    known = {f.name for f in dataclasses.fields(get_agent(args.agent).config_class)}
+    base = base.replace(agent={k: v for k, v in base.agent.items() if k in known})
     changes = {name: getattr(args, name) for name in ("seed", "steps", "online_steps", "eval_interval",
                                                        "eval_episodes", "log_interval", "checkpoint_interval",
                                                        "output_dir", "run_name", "dataset_dir", "dataset_episodes",
@@ -207,13 +213,13 @@ def build_parser(agent_name: str = "codrift") -> argparse.ArgumentParser:
     ev.set_defaults(func=_eval)
 
     tasks = commands.add_parser("tasks", help="list the task registry")
-    tasks.add_argument("--suite", choices=["ogbench", "ogbench-pixel", "ogbench-extra", "d4rl-antmaze", "d4rl-adroit"])
+    tasks.add_argument("--suite", choices=SUITES)
     tasks.add_argument("--setting", choices=["offline", "offline-to-online"])
     tasks.add_argument("--paper-only", action="store_true", help="hide the tasks we add beyond the paper's")
     tasks.set_defaults(func=_tasks)
 
     sweep = commands.add_parser("sweep", help="print one `codrift train` command per task and seed (for job arrays)")
-    sweep.add_argument("--suite", choices=["ogbench", "ogbench-pixel", "ogbench-extra", "d4rl-antmaze", "d4rl-adroit"],
+    sweep.add_argument("--suite", choices=SUITES,
                        help="default: every task of the paper for the setting")
     sweep.add_argument("--task", action="append", help="only these tasks (repeatable)")
     sweep.add_argument("--setting", choices=["offline", "offline-to-online"], default="offline")
